@@ -1,0 +1,29 @@
+# The two commands of the README:  make demo  (the main job)  and  make test  (the tests).
+# Both create the virtual environment and build the FMUs when they are missing or stale.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test fmus bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+fmus: $(STAMP)
+	$(PY) build/build_fmus.py
+
+demo: fmus
+	$(PY) -m cosim.demo
+
+test: fmus
+	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+bench: fmus
+	$(PY) -m benchmarks
+
+clean:
+	rm -rf build/out results .pytest_cache

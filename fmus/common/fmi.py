@@ -1,0 +1,254 @@
+"""The common FMI facade of every FMU in this project (built on pythonfmu's ``Fmi2Slave``).
+
+A facade declares its variables with units, descriptions and ranges, builds its plain
+core when initialization ends and calls the core in ``do_step``. Everything FMI-specific
+that all five FMUs share lives here, once:
+
+* declaration helpers (:meth:`Slave.parameter`, :meth:`Slave.input`, :meth:`Slave.output`)
+  that keep the metadata pythonfmu 0.7 cannot write (units, min/max, output
+  dependencies) and a ``to_xml`` that writes a complete modelDescription: UnitDefinitions,
+  ModelStructure/Outputs with their direct dependencies and ModelStructure/InitialUnknowns;
+* error handling: a bad value never raises into the C layer (pythonfmu turns a Python
+  exception into fmi2Fatal and destroys the instance). It is logged with status
+  ``error`` and a message naming the variable and the value, the state is left as it
+  was, and the call reports failure (``do_step`` returns False; the project's native
+  front library turns a call that logged an error into ``fmi2Error``);
+* the FMU state: ``fmi2GetFMUstate``/``fmi2SetFMUstate`` capture the whole instance
+  (the core included), and serialise to bytes with pickle.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import pickle
+import traceback
+from typing import Any, Callable, Iterable, Optional
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.enums import Fmi2Status
+from pythonfmu.enums import Fmi2Initial
+
+from .errors import ParameterError
+from .units import unit_definitions_xml
+
+Check = Callable[[str, Any], None]
+
+#: Attributes of an instance that are FMI plumbing, not model state.
+_NOT_STATE = frozenset({"vars", "log_queue", "_meta"})
+
+
+class _Meta:
+    __slots__ = ("unit", "min", "max", "depends_on", "check", "kind")
+
+    def __init__(self, unit=None, min=None, max=None, depends_on=(), check=None, kind="Real"):
+        self.unit, self.min, self.max = unit, min, max
+        self.depends_on, self.check, self.kind = tuple(depends_on), check, kind
+
+
+def check_range(lo: Optional[float] = None, hi: Optional[float] = None, *,
+                lo_open: bool = False, hi_open: bool = False, unit: str = "") -> Check:
+    """A check that a Real is finite and within ``[lo, hi]`` (``(lo, ...`` with ``lo_open``)."""
+
+    def check(name: str, value: Any) -> None:
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+            raise ParameterError(name, value, "must be a finite number")
+        if lo is not None and (value <= lo if lo_open else value < lo):
+            raise ParameterError(name, value, f"must be {'>' if lo_open else '>='} {lo:g} {unit}".rstrip())
+        if hi is not None and (value >= hi if hi_open else value > hi):
+            raise ParameterError(name, value, f"must be {'<' if hi_open else '<='} {hi:g} {unit}".rstrip())
+
+    return check
+
+
+class Slave(Fmi2Slave):
+    """Base class of the project's facades. Subclasses implement :meth:`make_core` and
+    :meth:`step` and declare their variables in ``__init__``."""
+
+    author = "takeover-cosim"
+    license = "MIT"
+    version = "0.1.0"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._meta: dict[str, _Meta] = {}
+        self.core = None
+        self.failed: Optional[str] = None  # why initialization failed, if it did
+        # parameters whose set was refused: initialization fails while any remain, so a
+        # host that ignores the refusal cannot silently run with the previous value
+        self.rejected: dict[str, ParameterError] = {}
+
+    # ----------------------------------------------------------------- declarations
+    def parameter(self, name: str, start, unit: Optional[str], description: str, *,
+                  check: Optional[Check] = None, min=None, max=None, kind: str = "Real",
+                  variability: Fmi2Variability = Fmi2Variability.fixed) -> None:
+        """A fixed parameter (set before initialization ends), validated by ``check``."""
+        setattr(self, name, start)
+        var_type = {"Real": Real, "Integer": Integer, "String": String}[kind]
+        self._meta[name] = _Meta(unit, min, max, (), check, kind)
+        self.register_variable(var_type(name, causality=Fmi2Causality.parameter,
+                                        variability=variability, initial=Fmi2Initial.exact,
+                                        start=start, description=description))
+
+    def input(self, name: str, start: float, unit: Optional[str], description: str) -> None:
+        """A continuous Real input; its value is checked when a step uses it."""
+        setattr(self, name, float(start))
+        self._meta[name] = _Meta(unit)
+        self.register_variable(Real(name, causality=Fmi2Causality.input,
+                                    variability=Fmi2Variability.continuous,
+                                    start=float(start), description=description))
+
+    def output(self, name: str, unit: Optional[str], description: str, *,
+               depends_on: Iterable[str] = (), getter=None) -> None:
+        """A continuous Real output; ``depends_on`` lists the inputs it depends on directly."""
+        if getter is None:
+            setattr(self, name, 0.0)
+        self._meta[name] = _Meta(unit, depends_on=depends_on)
+        self.register_variable(Real(name, causality=Fmi2Causality.output,
+                                    variability=Fmi2Variability.continuous,
+                                    initial=Fmi2Initial.calculated, description=description,
+                                    getter=getter))
+
+    # ------------------------------------------------------------ to be overridden
+    def make_core(self):
+        """Build the plain core from the parameters; raise ParameterError on bad ones."""
+        raise NotImplementedError
+
+    def step(self, t: float, h: float) -> None:
+        """Advance the core over ``[t, t + h]``; raise ParameterError on bad inputs."""
+        raise NotImplementedError
+
+    def publish(self) -> None:
+        """Copy the core's outputs to the output attributes (after init and every step)."""
+
+    # --------------------------------------------------------------- FMI callbacks
+    def _error(self, message: str) -> None:
+        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
+
+    def _check_parameters(self) -> None:
+        for error in self.rejected.values():
+            raise error
+        for name, meta in self._meta.items():
+            if meta.check is not None:
+                meta.check(name, getattr(self, name))
+
+    def exit_initialization_mode(self):
+        try:
+            self._check_parameters()
+            self.core = self.make_core()
+            self.publish()
+            self.failed = None
+        except ParameterError as e:
+            self.failed = str(e)
+            self._error(f"initialization failed: {e}")
+        except Exception as e:  # a bug or an unexpected failure of the core: still no crash
+            self.failed = f"{type(e).__name__}: {e}"
+            self._error(f"initialization failed: {self.failed}\n{traceback.format_exc(limit=4)}")
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self.core is None:
+            self._error("doStep refused: " + (f"initialization failed ({self.failed})" if self.failed
+                                               else "the FMU was not initialized"))
+            return False
+        # Cores are transactional: they check their inputs and their new state before
+        # committing it, so a step that raises leaves the state as it was.
+        try:
+            self.step(current_time, step_size)
+            self.publish()
+            return True
+        except ParameterError as e:
+            self._error(f"doStep at t = {current_time:.6g} s failed: {e}; the state is unchanged")
+        except Exception as e:
+            self._error(f"doStep at t = {current_time:.6g} s failed: {type(e).__name__}: {e}\n"
+                        f"{traceback.format_exc(limit=4)}")
+        return False
+
+    def set_real(self, vrs, values):
+        self._set(vrs, values, Real)
+
+    def set_integer(self, vrs, values):
+        self._set(vrs, values, Integer)
+
+    def set_string(self, vrs, values):
+        self._set(vrs, values, String)
+
+    def _set(self, vrs, values, var_type) -> None:
+        for vr, value in zip(vrs, values):
+            var = self.vars.get(vr)
+            if not isinstance(var, var_type):
+                self._error(f"set{var_type.__name__} refused: value reference {vr} is not a "
+                            f"{var_type.__name__} variable of this FMU")
+                continue
+            meta = self._meta.get(var.name)
+            if var.causality == Fmi2Causality.parameter and meta is not None and meta.check is not None:
+                try:
+                    meta.check(var.name, value)
+                except ParameterError as e:
+                    self.rejected[var.name] = e
+                    self._error(f"set{var_type.__name__} refused: {e}; the value is unchanged")
+                    continue
+                self.rejected.pop(var.name, None)
+            if var.setter is None:
+                self._error(f"set{var_type.__name__} refused: {var.name} cannot be set")
+                continue
+            var.setter(value)
+
+    # ------------------------------------------------------------------ FMU state
+    def _snapshot(self) -> dict:
+        return {k: copy.deepcopy(v) for k, v in self.__dict__.items() if k not in _NOT_STATE}
+
+    def _restore(self, state: dict) -> None:
+        self.__dict__.update(copy.deepcopy(state))
+
+    def _get_fmu_state(self) -> dict:
+        return self._snapshot()
+
+    def _set_fmu_state(self, state: dict) -> None:
+        self._restore(state)
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict) -> bytes:
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes) -> dict:
+        return pickle.loads(state)
+
+    # ------------------------------------------------------------ model description
+    def to_xml(self, model_options: dict = dict()) -> Element:
+        root = super().to_xml(model_options)
+        index = {v.name: i + 1 for i, v in enumerate(self.vars.values())}
+        units = set()
+        for node in root.find("ModelVariables"):
+            meta = self._meta.get(node.get("name"))
+            if meta is None:
+                continue
+            typed = node[0]
+            if meta.unit:
+                typed.set("unit", meta.unit)
+                units.add(meta.unit)
+            if meta.min is not None:
+                typed.set("min", f"{meta.min:.16g}")
+            if meta.max is not None:
+                typed.set("max", f"{meta.max:.16g}")
+        # UnitDefinitions go right after the CoSimulation element (schema order).
+        if units:
+            root.insert(list(root).index(root.find("CoSimulation")) + 1, unit_definitions_xml(sorted(units)))
+        # ModelStructure: outputs with their direct dependencies, and the initial unknowns.
+        structure = root.find("ModelStructure")
+        for child in list(structure):
+            structure.remove(child)
+        outputs = [v for v in self.vars.values() if v.causality == Fmi2Causality.output]
+        if outputs:
+            out_node = SubElement(structure, "Outputs")
+            init_node = SubElement(structure, "InitialUnknowns")
+            for v in outputs:
+                deps = " ".join(str(index[d]) for d in self._meta[v.name].depends_on)
+                SubElement(out_node, "Unknown", index=str(index[v.name]), dependencies=deps)
+            for v in outputs:
+                # at initialization an output may depend on its direct inputs and on parameters
+                knowns = [index[d] for d in self._meta[v.name].depends_on]
+                knowns += [index[p.name] for p in self.vars.values() if p.causality == Fmi2Causality.parameter]
+                SubElement(init_node, "Unknown", index=str(index[v.name]),
+                           dependencies=" ".join(map(str, sorted(knowns))))
+        return root

@@ -1,0 +1,70 @@
+"""The Vehicle core: exact zero-order-hold integration of the linear model (no FMI here).
+
+Between communication points the torques are constant, so one step of length ``h`` is
+
+    x(t + h) = Ad(h) x(t) + Bd(h) (T_D + T_A),   [[Ad, Bd], [0, 1]] = expm([[A, B], [0, 0]] h)
+
+The pair ``(Ad, Bd)`` is computed once per distinct step size and cached.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg import expm
+
+from fmus.common.errors import ParameterError
+from fmus.common.vehicle_data import N_STATES, STATE_NAMES, VehicleParams
+
+
+def zoh_matrices(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ZOH discretisation of ``xdot = A x + B u`` over a step ``h``."""
+    n = A.shape[0]
+    aug = np.zeros((n + 1, n + 1))
+    aug[:n, :n] = A
+    aug[:n, n] = B
+    phi = expm(aug * h)
+    return phi[:n, :n].copy(), phi[:n, n].copy()
+
+
+class VehicleModel:
+    """State and exact ZOH stepping of the single-track + steering-wheel model."""
+
+    def __init__(self, params: VehicleParams, x0=None):
+        self.params = params.validate()
+        self.A, self.B = params.matrices()
+        self._discrete: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        x0 = np.zeros(N_STATES) if x0 is None else np.asarray(x0, dtype=float)
+        if x0.shape != (N_STATES,):
+            raise ValueError(f"initial state must have {N_STATES} entries, got shape {x0.shape}")
+        for name, value in zip(STATE_NAMES, x0):
+            if not math.isfinite(value):
+                raise ParameterError(f"{name}0", float(value), "initial state must be finite")
+        self.x = x0.copy()
+
+    def discrete(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(Ad, Bd)`` for step size ``h``; computed on first use, then cached."""
+        try:
+            return self._discrete[h]
+        except KeyError:
+            if not (math.isfinite(h) and h > 0.0):
+                raise ParameterError("step_size", h, "must be a finite number > 0 s", kind="argument")
+            pair = self._discrete[h] = zoh_matrices(self.A, self.B, h)
+            return pair
+
+    def step(self, h: float, T_D: float, T_A: float) -> np.ndarray:
+        """Advance the state over ``h`` with the torques held; the state is unchanged on error."""
+        for name, value in (("T_D", T_D), ("T_A", T_A)):
+            if not math.isfinite(value):
+                raise ParameterError(name, value, "input torque must be finite", kind="input")
+        Ad, Bd = self.discrete(h)
+        x_new = Ad @ self.x + Bd * (T_D + T_A)
+        if not np.isfinite(x_new).all():
+            raise ParameterError("T_D + T_A", T_D + T_A, "drives the state to non-finite values", kind="input")
+        self.x = x_new
+        return x_new
+
+    def lateral_acceleration(self) -> float:
+        """``a_y = v (beta_dot + psi_dot)`` [m/s^2]; depends on the state only (not the torque)."""
+        x = self.x
+        return self.params.v * (float(self.A[0] @ x) + x[1])

@@ -1,0 +1,57 @@
+"""Vehicle FMU: the FMI facade over :class:`fmus.vehicle.model.VehicleModel`."""
+from __future__ import annotations
+
+import numpy as np
+
+from fmus.common.fmi import Slave, check_range
+from fmus.common.vehicle_data import STATE_DESCRIPTIONS, STATE_NAMES, STATE_UNITS, VehicleParams
+from fmus.vehicle.model import VehicleModel
+
+
+def _check_vehicle_datum(name, value):
+    VehicleParams.FIELDS[name][2](name, value, VehicleParams.FIELDS[name][0])
+
+
+_check_finite = check_range()  # initial states may take any finite value
+
+
+class Vehicle(Slave):
+    """Single-track vehicle with steering-wheel dynamics, exact zero-order-hold stepping."""
+
+    description = ("Linear single-track vehicle model with steering-wheel dynamics at constant "
+                   "speed; driver and ADAS torques on the steering wheel; exact ZOH stepping.")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        defaults = VehicleParams()
+        for name, (unit, desc, _) in VehicleParams.FIELDS.items():
+            self.parameter(name, float(getattr(defaults, name)), unit, desc, check=_check_vehicle_datum)
+        for name, unit, desc in zip(STATE_NAMES, STATE_UNITS, STATE_DESCRIPTIONS):
+            self.parameter(f"{name}0", 0.0, unit, f"initial {desc}", check=_check_finite)
+        self.input("T_D", 0.0, "N.m", "driver torque on the steering wheel")
+        self.input("T_A", 0.0, "N.m", "ADAS torque on the steering wheel")
+        for name, unit, desc in zip(STATE_NAMES, STATE_UNITS, STATE_DESCRIPTIONS):
+            self.output(name, unit, desc)
+        self.output("s", "m", "longitudinal distance travelled, v t (small-angle model)")
+        self.output("a_y", "m/s2", "lateral acceleration v (beta_dot + psi_dot)")
+        self._t_end = 0.0
+        self.core = None
+        self.make_outputs_from(VehicleModel(defaults))
+
+    def make_core(self):
+        params = VehicleParams(**{name: float(getattr(self, name)) for name in VehicleParams.FIELDS})
+        x0 = np.array([getattr(self, f"{name}0") for name in STATE_NAMES], dtype=float)
+        return VehicleModel(params, x0)
+
+    def make_outputs_from(self, model: VehicleModel) -> None:
+        for name, value in zip(STATE_NAMES, model.x):
+            setattr(self, name, float(value))
+        self.a_y = model.lateral_acceleration()
+
+    def publish(self) -> None:
+        self.make_outputs_from(self.core)
+        self.s = self.core.params.v * self._t_end
+
+    def step(self, t: float, h: float) -> None:
+        self.core.step(h, self.T_D, self.T_A)
+        self._t_end = t + h
