@@ -1,0 +1,78 @@
+"""Drive one built FMU through fmpy's FMU2Slave, with its log messages captured.
+
+Shared by the FMU tests: ``open_fmu(path)`` returns an :class:`FmuUnderTest` that knows
+its value references by name and keeps every message the FMU logged.
+"""
+from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy import calloc, free
+
+STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
+
+
+class FmuUnderTest:
+    """One instance of an FMU, with name-based get/set and the log it wrote."""
+
+    def __init__(self, path: Path, instance_name: str = "instance"):
+        self.path = Path(path)
+        self.md = read_model_description(str(self.path))
+        self._dir = extract(str(self.path), unzipdir=tempfile.mkdtemp(prefix="fmu_test_"))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.var = {v.name: v for v in self.md.modelVariables}
+        self.log: list[tuple[str, str]] = []  # (status, message)
+
+        def logger(env, name, status, category, message):
+            self.log.append((STATUS.get(status, str(status)), message.decode(errors="replace")))
+
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier,
+                               instanceName=instance_name)
+        self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
+
+    # -- convenience ------------------------------------------------------------
+    def set(self, **values) -> None:
+        for name, value in values.items():
+            kind = self.var[name].type
+            if kind == "Real":
+                self.slave.setReal([self.vr[name]], [float(value)])
+            elif kind == "Integer":
+                self.slave.setInteger([self.vr[name]], [int(value)])
+            elif kind == "String":
+                self.slave.setString([self.vr[name]], [str(value)])
+            else:
+                raise TypeError(f"{name}: unsupported type {kind}")
+
+    def get(self, *names) -> list[float]:
+        return self.slave.getReal([self.vr[n] for n in names])
+
+    def initialize(self, start_time: float = 0.0, **parameters) -> None:
+        self.slave.setupExperiment(startTime=start_time)
+        self.slave.enterInitializationMode()
+        self.set(**parameters)
+        self.slave.exitInitializationMode()
+
+    def errors(self) -> list[str]:
+        return [m for s, m in self.log if s in ("error", "fatal")]
+
+    def close(self) -> None:
+        try:
+            self.slave.terminate()
+        except Exception:
+            pass
+        self.slave.freeInstance()
+        shutil.rmtree(self._dir, ignore_errors=True)
+
+
+def open_fmu(path, instance_name: str = "instance") -> FmuUnderTest:
+    return FmuUnderTest(path, instance_name)
