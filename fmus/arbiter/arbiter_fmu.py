@@ -1,0 +1,95 @@
+"""Arbiter FMU: the driver's authority ``alpha``; a thin facade over :mod:`fmus.common.transition`.
+
+``alpha`` has direct feedthrough from the inputs (the adaptive strategy), so it is computed
+lazily when it is read, from the current inputs and the FMU's current time (the start time
+after initialization, then the end of the last doStep). A master that sets ``y, psi, y_ref,
+psi_ref`` at ``t_k`` and reads ``alpha`` before stepping gets ``alpha(t_k)``.
+"""
+from __future__ import annotations
+
+import math
+
+from fmus.common.errors import ParameterError
+from fmus.common.fmi import Slave, check_range
+from fmus.common.transition import (STRATEGIES, STRATEGY_MAPPING, TickClock, TransitionParams,
+                                    alpha_of, strategy_index)
+
+_finite = check_range()
+INPUTS = ("y", "psi", "y_ref", "psi_ref")
+
+
+def _check_strategy(name, value):
+    strategy_index(value)  # raises ParameterError("strategy", value, "... 0 step, 1 linear, ...")
+
+
+class Arbiter(Slave):
+    """Transition of control authority from the ADAS to the driver (SPEC.md section 5)."""
+
+    description = ("Driver's control authority alpha(t) in [0, 1] during the takeover window "
+                   "[t_S, t_E]: step, linear, cooperative, sigmoid, exponential or adaptive.")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        d = TransitionParams(strategy=STRATEGIES.index("adaptive"))
+        self.parameter("strategy", d.index, None, f"transition strategy: {STRATEGY_MAPPING}",
+                       check=_check_strategy, kind="Integer")
+        self.parameter("t_S", d.t_S, "s", "start of the takeover window (alpha = 0 before)", check=_finite)
+        self.parameter("t_E", d.t_E, "s", "end of the takeover window (alpha = 1 from t_E on); > t_S",
+                       check=_finite)
+        self.parameter("k", d.k, "1", "sigmoid steepness: 1/(1+exp(-k (tau - 1/2))); > 0 for the sigmoid",
+                       check=_finite)
+        # "lambda" is a Python keyword: the attribute is set and read with setattr/getattr
+        self.parameter("lambda", d.lam, "1", "exponential rate: 1 - exp(-lambda tau); > 1 for the exponential",
+                       check=_finite)
+        self.parameter("k1", d.k1, "1/m", "adaptive: weight of the lateral error e_y = y - y_ref",
+                       check=_finite)
+        self.parameter("k2", d.k2, "1/rad", "adaptive: weight of the heading error e_psi = psi - psi_ref",
+                       check=_finite)
+        self.input("y", 0.0, "m", "lateral position of the vehicle")
+        self.input("psi", 0.0, "rad", "yaw angle of the vehicle")
+        self.input("y_ref", 0.0, "m", "reference lateral position")
+        self.input("psi_ref", 0.0, "rad", "reference yaw angle")
+        self.output("alpha", "1", "driver's control authority (0: ADAS in full control, 1: driver)",
+                    depends_on=INPUTS, getter=self._alpha)
+        self.output("e_y", "m", "lateral error y - y_ref", depends_on=("y", "y_ref"),
+                    getter=lambda: self.y - self.y_ref)
+        self.output("e_psi", "rad", "heading error psi - psi_ref", depends_on=("psi", "psi_ref"),
+                    getter=lambda: self.psi - self.psi_ref)
+        self.clock = TickClock(0.0)
+
+    # ------------------------------------------------------------------ FMI side
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.clock.reset(start_time)
+
+    def make_core(self) -> TransitionParams:
+        return TransitionParams(strategy=self.strategy, t_S=float(self.t_S), t_E=float(self.t_E),
+                                k=float(self.k), lam=float(getattr(self, "lambda")),
+                                k1=float(self.k1), k2=float(self.k2)).validate()
+
+    def _inputs_invalid(self):
+        for name in INPUTS:
+            value = getattr(self, name)
+            if not math.isfinite(value):
+                return ParameterError(name, value, "input must be finite", kind="input")
+        return None
+
+    def step(self, t: float, h: float) -> None:
+        error = self._inputs_invalid()
+        if error is not None:
+            raise error
+        self.clock.advance(t, h)
+
+    def _alpha(self) -> float:
+        if self.core is None:  # before or after a failed initialization
+            return 0.0
+        error = self._inputs_invalid()
+        if error is not None:
+            self._error(f"alpha at t = {self.clock.time:.6g} s is undefined: {error}")
+            return math.nan
+        return alpha_of(self.core, self.clock.time, self.y - self.y_ref, self.psi - self.psi_ref)
+
+    @property
+    def time(self) -> float:
+        """The FMU's current time [s]."""
+        return self.clock.time
+
