@@ -1,0 +1,195 @@
+"""The Arbiter FMU alone, through fmpy, against SPEC.md section 5 written out here."""
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy.validation import validate_fmu
+
+from harness import open_fmu
+
+ROOT = Path(__file__).resolve().parents[2]
+STRATEGIES = ["step", "linear", "cooperative", "sigmoid", "exponential", "adaptive"]  # index = Integer value
+H = 0.01
+
+
+def expected(strategy, t, t_S=3.0, t_E=8.0, k=10.0, lam=3.0, k1=0.5, k2=2.0, e_y=0.0, e_psi=0.0):
+    """The driver's authority, SPEC.md section 5 (with the corrected sigmoid)."""
+    if t < t_S:
+        return 0.0
+    if t >= t_E:
+        return 1.0
+    tau = (t - t_S) / (t_E - t_S)
+    if strategy == "step":
+        return 1.0
+    if strategy == "linear":
+        return tau
+    if strategy == "cooperative":
+        return 0.5
+    if strategy == "sigmoid":
+        return 1.0 / (1.0 + math.exp(-k * (tau - 0.5)))
+    if strategy == "exponential":
+        return 1.0 - math.exp(-lam * tau)
+    return 1.0 - min(0.5 + abs(k1 * e_y + k2 * e_psi), 1.0)
+
+
+@pytest.fixture(scope="module")
+def arbiter_fmu() -> Path:
+    spec = importlib.util.spec_from_file_location("build_fmus", ROOT / "build" / "build_fmus.py")
+    build = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(build)
+    (path,) = build.build_all(only=["arbiter"], quiet=True)
+    return path
+
+
+@pytest.fixture
+def arbiter(arbiter_fmu):
+    fmu = open_fmu(arbiter_fmu, "arbiter")
+    yield fmu
+    fmu.close()
+
+
+def alpha(fmu) -> float:
+    return fmu.get("alpha")[0]
+
+
+def test_fmpy_validate_reports_no_problem(arbiter_fmu):
+    assert validate_fmu(str(arbiter_fmu)) == []
+
+
+def test_interface(arbiter):
+    var = arbiter.var
+    assert var["strategy"].type == "Integer" and var["strategy"].start == "5"
+    assert "0 step, 1 linear, 2 cooperative, 3 sigmoid, 4 exponential, 5 adaptive" in var["strategy"].description
+    units = {"t_S": "s", "t_E": "s", "k": "1", "lambda": "1", "k1": "1/m", "k2": "1/rad", "y": "m",
+             "psi": "rad", "y_ref": "m", "psi_ref": "rad", "alpha": "1"}
+    for name, unit in units.items():
+        assert var[name].unit == unit, name
+        assert var[name].description, name
+    starts = {"t_S": 3.0, "t_E": 8.0, "k": 10.0, "lambda": 3.0, "k1": 0.5, "k2": 2.0}
+    for name, start in starts.items():
+        assert float(var[name].start) == start, name
+    # alpha depends directly on the four inputs (the adaptive strategy)
+    (alpha_out,) = [o for o in arbiter.md.outputs if o.variable.name == "alpha"]
+    assert sorted(d.name for d in alpha_out.dependencies) == sorted(["y", "psi", "y_ref", "psi_ref"])
+
+
+@pytest.mark.parametrize("index, name", list(enumerate(STRATEGIES)))
+def test_alpha_on_the_10ms_grid_matches_the_formula(arbiter, index, name):
+    """alpha read at t_k (before doStep) is alpha(t_k); t_S and t_E lie on the grid."""
+    arbiter.initialize(strategy=index)
+    for k in range(1001):
+        t = k * H
+        assert alpha(arbiter) == pytest.approx(expected(name, t), abs=1e-13), (name, t)
+        arbiter.slave.doStep(t, H)
+    assert arbiter.errors() == []
+
+
+@pytest.mark.parametrize("index, name", list(enumerate(STRATEGIES)))
+def test_boundaries_right_after_initialization(arbiter_fmu, index, name):
+    """The FMU's time after init is the start time: alpha at t_S, t_E and just before them."""
+    t_S, t_E = 2.345, 7.655
+    for t0 in (t_S - 1e-9, t_S, 0.5 * (t_S + t_E), t_E - 1e-9, t_E):
+        fmu = open_fmu(arbiter_fmu, "arbiter")
+        try:
+            fmu.initialize(start_time=t0, strategy=index, t_S=t_S, t_E=t_E, k=7.0, **{"lambda": 2.5})
+            assert alpha(fmu) == pytest.approx(expected(name, t0, t_S, t_E, k=7.0, lam=2.5), abs=1e-12), t0
+        finally:
+            fmu.close()
+
+
+def test_variable_steps_use_the_time_the_master_reports(arbiter):
+    arbiter.initialize(strategy=STRATEGIES.index("sigmoid"), k=12.0)
+    rng = np.random.default_rng(4)
+    t = 0.0
+    for h in rng.uniform(0.001, 0.3, 60):
+        arbiter.slave.doStep(t, h)
+        t += h
+        assert alpha(arbiter) == pytest.approx(expected("sigmoid", t, k=12.0), abs=1e-12)
+
+
+def test_adaptive_responds_to_the_errors_it_is_fed(arbiter):
+    arbiter.initialize(strategy=STRATEGIES.index("adaptive"), k1=0.8, k2=3.0)
+    for k in range(1001):
+        t = k * H
+        # a synthetic driver deviation, changing every step
+        y, y_ref = 0.3 * math.sin(1.7 * t), 0.1 * t
+        psi, psi_ref = 0.02 * math.cos(2.3 * t), -0.01
+        arbiter.set(y=y, y_ref=y_ref, psi=psi, psi_ref=psi_ref)
+        want = expected("adaptive", t, k1=0.8, k2=3.0, e_y=y - y_ref, e_psi=psi - psi_ref)
+        assert alpha(arbiter) == pytest.approx(want, abs=1e-13), t
+        assert arbiter.get("e_y", "e_psi") == pytest.approx([y - y_ref, psi - psi_ref], abs=1e-15)
+        arbiter.slave.doStep(t, H)
+    # the FMU is now at 10.01 s, past t_E: alpha = 1 whatever the errors
+    assert alpha(arbiter) == 1.0
+
+
+def test_adaptive_feedthrough_within_one_instant(arbiter_fmu):
+    fmu = open_fmu(arbiter_fmu, "arbiter")
+    try:
+        fmu.initialize(start_time=5.0, strategy=5)
+        readings = []
+        for e_y in (0.0, 0.1, 0.4, 1.0, 2.0, -0.4):
+            fmu.set(y=1.0 + e_y, y_ref=1.0)
+            readings.append(alpha(fmu))
+        assert readings == pytest.approx([0.5, 0.45, 0.3, 0.0, 0.0, 0.3], abs=1e-14)
+        fmu.set(y=1.0, psi=0.05, psi_ref=0.0)  # 0.5 + 2 * 0.05
+        assert alpha(fmu) == pytest.approx(0.4, abs=1e-14)
+    finally:
+        fmu.close()
+
+
+def test_fmu_state_round_trip(arbiter):
+    arbiter.initialize(strategy=1)
+    for k in range(450):
+        arbiter.slave.doStep(k * H, H)
+    state = arbiter.slave.getFMUstate()
+    at_4_5 = alpha(arbiter)
+    for k in range(450, 700):
+        arbiter.slave.doStep(k * H, H)
+    assert alpha(arbiter) == pytest.approx(expected("linear", 7.0))
+    arbiter.slave.setFMUstate(state)
+    assert alpha(arbiter) == at_4_5 == pytest.approx(expected("linear", 4.5))
+    arbiter.slave.freeFMUstate(state)
+
+
+def _init_fails(fmu, *needles):
+    """Initialization failed: an error naming the parameter and value, and doStep is refused."""
+    try:
+        fmu.slave.exitInitializationMode()
+    except Exception:
+        pass
+    with pytest.raises(Exception):
+        fmu.slave.doStep(0.0, H)
+    failed = [m for m in fmu.errors() if "initialization failed" in m]
+    assert failed, fmu.log
+    for needle in needles:
+        assert needle in failed[0], (needle, failed[0])
+
+
+@pytest.mark.parametrize("params, needles", [
+    (dict(strategy=6), ["strategy = 6", "5 adaptive"]),
+    (dict(strategy=-1), ["strategy = -1"]),
+    (dict(t_E=3.0), ["t_E = 3.0", "t_S = 3.0"]),
+    (dict(t_S=9.0), ["t_E = 8.0", "t_S = 9.0"]),
+    (dict(strategy=4, **{"lambda": 1.0}), ["lambda = 1.0", "> 1"]),
+    (dict(strategy=3, k=-2.0), ["k = -2.0"]),
+    (dict(k1=math.nan), ["k1 = nan"]),
+])
+def test_bad_parameters_fail_initialization_with_a_message_naming_them(arbiter, params, needles):
+    arbiter.slave.setupExperiment(startTime=0.0)
+    arbiter.slave.enterInitializationMode()
+    arbiter.set(**params)
+    _init_fails(arbiter, *needles)
+
+
+def test_non_finite_input_is_reported(arbiter):
+    arbiter.initialize(strategy=5)
+    arbiter.set(y=math.nan)
+    assert math.isnan(alpha(arbiter))
+    assert any("input y = nan" in m for m in arbiter.errors())
+    with pytest.raises(Exception):
+        arbiter.slave.doStep(0.0, H)
