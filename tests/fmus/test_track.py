@@ -1,0 +1,265 @@
+"""The Track FMU alone, through fmpy, and its core, against analytic references and
+numerical differentiation of y_ref."""
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy.validation import validate_fmu
+
+from fmus.common.errors import ParameterError
+from fmus.track.reference import Reference, ReferenceParams, read_table
+from harness import open_fmu
+
+ROOT = Path(__file__).resolve().parents[2]
+V = 120.0 / 3.6
+H = 0.01
+OUTPUTS = ("y_ref", "psi_ref", "psi_dot_ref")
+
+
+@pytest.fixture(scope="module")
+def track_fmu() -> Path:
+    spec = importlib.util.spec_from_file_location("build_fmus", ROOT / "build" / "build_fmus.py")
+    build = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(build)
+    (path,) = build.build_all(only=["track"], quiet=True)
+    return path
+
+
+def run(track_fmu, n=1001, h=H, start_time=0.0, **params):
+    """Outputs at t0 + k h, k = 0 .. n-1 (the first right after initialization)."""
+    fmu = open_fmu(track_fmu, "track")
+    try:
+        fmu.initialize(start_time=start_time, **params)
+        out = [fmu.get(*OUTPUTS)]
+        for k in range(n - 1):
+            fmu.slave.doStep(start_time + k * h, h)
+            out.append(fmu.get(*OUTPUTS))
+        assert fmu.errors() == []
+    finally:
+        fmu.close()
+    t = start_time + np.arange(n) * h
+    return t, np.array(out).T
+
+
+# --- analytic references, written out here ----------------------------------------
+def linear_ramps(t, ramps):
+    """ramps: (t0, T, dy); y piecewise linear, ydot piecewise constant on [t0, t0 + T)."""
+    y, yd = np.zeros_like(t), np.zeros_like(t)
+    for t0, T, dy in ramps:
+        y += dy * np.clip((t - t0) / T, 0.0, 1.0)
+        yd += np.where((t >= t0) & (t < t0 + T), dy / T, 0.0)
+    return y, yd, np.zeros_like(t)
+
+
+def quintic_ramps(t, ramps):
+    """Minimum jerk: y = dy (10 u^3 - 15 u^4 + 6 u^5), u = (t - t0)/T, with its derivatives."""
+    y, yd, ydd = np.zeros_like(t), np.zeros_like(t), np.zeros_like(t)
+    for t0, T, dy in ramps:
+        u = np.clip((t - t0) / T, 0.0, 1.0)
+        y += dy * (10 * u**3 - 15 * u**4 + 6 * u**5)
+        yd += dy * (30 * u**2 - 60 * u**3 + 30 * u**4) / T
+        ydd += dy * (60 * u - 180 * u**2 + 120 * u**3) / T**2
+    return y, yd, ydd
+
+
+LC = [(3.0, 4.0, 3.75)]
+DLC = [(3.0, 2.5, 3.5), (6.5, 2.5, -3.5)]
+
+
+def test_fmpy_validate_reports_no_problem(track_fmu):
+    assert validate_fmu(str(track_fmu)) == []
+
+
+def test_interface(track_fmu):
+    fmu = open_fmu(track_fmu, "track")
+    try:
+        var = fmu.var
+        starts = {"t_start": 3.0, "lc_duration": 4.0, "lc_offset": 3.75, "dlc_offset": 3.5,
+                  "dlc_duration": 2.5, "dlc_hold": 1.0, "v": V}
+        units = {"t_start": "s", "lc_duration": "s", "lc_offset": "m", "dlc_offset": "m", "dlc_duration": "s",
+                 "dlc_hold": "s", "v": "m/s", "y_ref": "m", "psi_ref": "rad", "psi_dot_ref": "rad/s"}
+        for name, start in starts.items():
+            assert float(var[name].start) == pytest.approx(start, rel=1e-15), name
+        for name, unit in units.items():
+            assert var[name].unit == unit, name
+        for name in ("maneuver", "profile", "table_axis"):
+            assert var[name].type == "Integer"
+        assert var["table_file"].type == "String"
+        assert (var["maneuver"].start, var["profile"].start, var["table_axis"].start) == ("0", "-1", "0")
+        assert all(v.description for v in fmu.md.modelVariables)
+        assert [o.dependencies for o in fmu.md.outputs] == [[], [], []]
+    finally:
+        fmu.close()
+
+
+@pytest.mark.parametrize("params, ramps, shape", [
+    (dict(), LC, linear_ramps),  # LC default: linear
+    (dict(profile=1), LC, quintic_ramps),
+    (dict(maneuver=1), DLC, quintic_ramps),  # DLC default: quintic
+    (dict(maneuver=1, profile=0), DLC, linear_ramps),
+    (dict(maneuver=1, t_start=1.5, dlc_offset=-2.0, dlc_duration=3.0, dlc_hold=0.5, v=25.0),
+     [(1.5, 3.0, -2.0), (5.0, 3.0, 2.0)], quintic_ramps),
+    (dict(t_start=2.0, lc_duration=5.0, lc_offset=-3.0, v=20.0, profile=1), [(2.0, 5.0, -3.0)], quintic_ramps),
+])
+def test_outputs_match_the_analytic_path(track_fmu, params, ramps, shape):
+    t, (y, psi, psi_dot) = run(track_fmu, **params)
+    v = params.get("v", V)
+    y0, yd0, ydd0 = shape(t, ramps)
+    np.testing.assert_allclose(y, y0, atol=1e-12)
+    np.testing.assert_allclose(psi, yd0 / v, atol=1e-13)
+    np.testing.assert_allclose(psi_dot, ydd0 / v, atol=1e-13)
+    assert y[-1] == pytest.approx(sum(dy for _, _, dy in ramps), abs=1e-12)
+
+
+@pytest.mark.parametrize("params, ramps", [(dict(profile=1), LC), (dict(maneuver=1), DLC)])
+def test_quintic_outputs_are_the_numerical_derivatives_of_y_ref(track_fmu, params, ramps):
+    t, (y, psi, psi_dot) = run(track_fmu, **params)
+    # central differences on a 10 ms grid: error h^2/6 max|y'''| / v, a few 1e-6 rad
+    np.testing.assert_allclose(np.gradient(y, t) / V, psi, atol=2e-5)
+    # psi_dot is continuous but its slope (the jerk, 60 dy / T^3 at a ramp's ends) jumps at
+    # the corners: there a central difference is off by up to h/2 * jerk / v
+    corners = np.zeros_like(t, dtype=bool)
+    jerk = 0.0
+    for t0, T, dy in ramps:
+        corners |= (np.abs(t - t0) < H / 2) | (np.abs(t - t0 - T) < H / 2)
+        jerk = max(jerk, 60 * abs(dy) / T**3)
+    d_psi = np.gradient(psi, t)
+    np.testing.assert_allclose(d_psi[~corners], psi_dot[~corners], atol=2e-5)
+    assert np.all(np.abs(d_psi[corners] - psi_dot[corners]) <= 0.5 * H * jerk / V * 1.001)
+    # the DLC demands about 3.2 m/s^2 at most, within the model's 4 m/s^2
+    assert np.max(np.abs(psi_dot)) * V < 4.0
+
+
+def test_linear_profile_heading_and_corners(track_fmu):
+    t, (y, psi, psi_dot) = run(track_fmu)  # LC, linear
+    slope = 3.75 / 4.0
+    inside = (t > 3.0 + 1e-9) & (t < 7.0 - 1e-9)
+    np.testing.assert_allclose(np.gradient(y, t)[inside][1:-1] / V, psi[inside][1:-1], atol=1e-12)
+    assert psi[300] == pytest.approx(slope / V) and psi[299] == 0.0  # corners: half-open ramp [3, 7)
+    assert psi[700] == 0.0 and psi[699] == pytest.approx(slope / V)
+    assert np.all(psi_dot == 0.0)  # the Dirac impulses at the corners are not sampled
+
+
+def test_outputs_are_valid_right_after_initialization(track_fmu):
+    for t0 in (0.0, 3.0, 4.2, 6.5, 9.0):
+        t, (y, psi, psi_dot) = run(track_fmu, n=1, start_time=t0, maneuver=1)
+        ref = quintic_ramps(np.array([t0]), DLC)
+        assert [y[0], psi[0], psi_dot[0]] == pytest.approx([ref[0][0], ref[1][0] / V, ref[2][0] / V], abs=1e-13)
+
+
+# --- tables ----------------------------------------------------------------------
+def test_shipped_table_pchip_and_spline(track_fmu):
+    """tables/lc_quintic.csv samples the quintic LC every 0.25 s; both smooth interpolations
+    go through the points and approach the analytic path."""
+    y0, yd0, ydd0 = quintic_ramps(np.arange(1001) * H, LC)
+    for profile, tol in ((-1, (2e-3, 2e-3, 4e-2)), (2, (1e-4, 5e-5, 1e-3))):
+        t, (y, psi, psi_dot) = run(track_fmu, maneuver=2, profile=profile, table_file="tables/lc_quintic.csv")
+        knots = np.arange(0, 1001, 25)
+        np.testing.assert_allclose(y[knots], y0[knots], atol=1e-8)  # the points themselves (9 digits)
+        np.testing.assert_allclose(y, y0, atol=tol[0])
+        np.testing.assert_allclose(psi, yd0 / V, atol=tol[1])
+        np.testing.assert_allclose(psi_dot, ydd0 / V, atol=tol[2])
+        # kinematic consistency of the interpolant itself (PCHIP is only C1: its second
+        # derivative jumps at the points, which costs the central difference there)
+        np.testing.assert_allclose(np.gradient(y, t) / V, psi, atol=3e-5 if profile == 2 else 2e-4)
+
+
+def test_table_in_distance_linear_from_the_working_directory(track_fmu, tmp_path, monkeypatch):
+    (tmp_path / "path.csv").write_text("# distance [m], y_ref [m]\ns;y\n0;0\n40;0\n100;1.5\n160;1.5\n200;-0.5\n")
+    monkeypatch.chdir(tmp_path)
+    v = 20.0
+    t, (y, psi, psi_dot) = run(track_fmu, n=1201, maneuver=2, profile=0, table_file="path.csv", table_axis=1, v=v)
+    d = v * t
+    np.testing.assert_allclose(y, np.interp(d, [0, 40, 100, 160, 200], [0, 0, 1.5, 1.5, -0.5]), atol=1e-12)
+    # psi_ref = dy/dt / v = dy/dd: the slope of the table in distance
+    slope = np.select([(d >= 40) & (d < 100), (d >= 160) & (d < 200)], [1.5 / 60, -2.0 / 40], 0.0)
+    np.testing.assert_allclose(psi, slope, atol=1e-12)
+    assert np.all(psi_dot == 0.0)
+    assert y[-1] == pytest.approx(-0.5)  # held after the last point (t = 10 s)
+
+
+def test_table_pchip_keeps_flat_stretches_flat(tmp_path):
+    path = tmp_path / "cones.csv"
+    path.write_text("t,y\n0,0\n3,0\n5,3.5\n6,3.5\n8,0\n10,0\n")
+    ref = Reference(ReferenceParams(maneuver=2, table_file=str(path)))
+    t = np.linspace(0, 10, 2001)
+    y, psi, psi_dot = ref.at(t)
+    assert np.all(y >= -1e-15) and np.all(y <= 3.5 + 1e-15)  # no overshoot
+    flat = ((t <= 3) | ((t >= 5) & (t <= 6)) | (t >= 8))
+    assert np.all(psi[flat] == pytest.approx(0.0, abs=1e-15))
+    np.testing.assert_allclose(np.gradient(y, t)[1:-1] / V, psi[1:-1], atol=2e-4)
+
+
+BAD_TABLES = [
+    ("t,y\n0,0\n1,0.5\n1,1.0\n", 4, "not greater than 1 on line 3"),
+    ("t,y\n0,0\n2,0.5\n1.5,1.0\n", 4, "strictly increasing"),
+    ("# c\n0,0\n1,abc\n2,1\n", 3, "'abc' is not a number"),
+    ("0,0\n1,1,2\n", 2, "expected 2 fields"),
+    ("0,0\n1\n", 2, "expected 2 fields"),
+    ("0,0\n\n1,nan\n", 3, "finite"),
+    ("t,y\nx,y\n0,0\n", 2, "is not a number"),
+]
+
+
+@pytest.mark.parametrize("text, line, reason", BAD_TABLES)
+def test_bad_table_names_the_file_and_the_line(tmp_path, text, line, reason):
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    with pytest.raises(ParameterError) as info:
+        read_table(path)
+    assert f"{path}, line {line}:" in str(info.value) and reason in str(info.value)
+
+
+def test_too_short_or_missing_table(tmp_path):
+    path = tmp_path / "one.csv"
+    path.write_text("t,y\n0,1\n")
+    with pytest.raises(ParameterError, match="at least 2 points"):
+        read_table(path)
+    with pytest.raises(ParameterError, match="file not found"):
+        Reference(ReferenceParams(maneuver=2, table_file="no/such/file.csv"))
+    with pytest.raises(ParameterError, match="table_file = '' is invalid: is empty"):
+        Reference(ReferenceParams(maneuver=2))
+
+
+def _init_errors(track_fmu, **params):
+    fmu = open_fmu(track_fmu, "track")
+    try:
+        fmu.slave.setupExperiment(startTime=0.0)
+        fmu.slave.enterInitializationMode()
+        fmu.set(**params)
+        try:
+            fmu.slave.exitInitializationMode()
+        except Exception:
+            pass
+        with pytest.raises(Exception):
+            fmu.slave.doStep(0.0, H)
+        return [m for m in fmu.errors() if "initialization failed" in m]
+    finally:
+        fmu.close()
+
+
+@pytest.mark.parametrize("text, line", [("t,y\n0,0\n2,1\n1,2\n", 4), ("0,0\n1,x\n", 2)])
+def test_fmu_bad_table_fails_initialization(track_fmu, tmp_path, text, line):
+    path = tmp_path / "bad_table.csv"
+    path.write_text(text)
+    failed = _init_errors(track_fmu, maneuver=2, table_file=str(path))
+    assert failed and f"{path}, line {line}:" in failed[0] and "table_file" in failed[0], failed
+
+
+@pytest.mark.parametrize("params, needle", [
+    (dict(maneuver=3), "maneuver = 3"),
+    (dict(profile=2), "profile = 2"),  # the spline is for tables only
+    (dict(profile=5), "profile = 5"),
+    (dict(lc_duration=0.0), "lc_duration = 0.0"),
+    (dict(dlc_hold=-1.0), "dlc_hold = -1.0"),
+    (dict(v=math.nan), "v = nan"),
+    (dict(table_axis=2), "table_axis = 2"),
+    (dict(maneuver=2, table_file="missing.csv"), "missing.csv"),
+])
+def test_fmu_bad_parameters_fail_initialization(track_fmu, params, needle):
+    failed = _init_errors(track_fmu, **params)
+    assert failed and needle in failed[0], failed
