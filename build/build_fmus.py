@@ -10,9 +10,10 @@ Each FMU folder ``fmus/<name>/`` holds one facade script ``<name>_fmu.py`` with 
 * ``modelDescription.xml`` written by the facade's ``to_xml`` (units, ModelStructure);
 * ``resources/``: the facade script, the ``fmus`` package reduced to ``fmus/common`` and
   the FMU's own folder (its core), pythonfmu's Python side, ``slavemodule.txt``;
-* ``binaries/linux64/<Model>.so``: pythonfmu's export library, which runs the Python
-  facade in the host's (or its own) interpreter. See :mod:`build.native` for the front
-  library that lets native hosts load it.
+* ``binaries/linux64/<Model>.so``: the native front library (``build/native.py``), which
+  starts Python when the host is not Python, maps logged errors to ``fmi2Error`` and
+  forwards every call to ``binaries/linux64/<Model>_pythonfmu.so``, pythonfmu's export
+  library, which runs the Python facade; ``resources/python.txt`` names the build's Python.
 
 An FMU is rebuilt only when a hash of everything that goes into it changes; the hash
 sits beside the FMU as ``<Model>.fmu.sha256``.
@@ -37,6 +38,8 @@ OUT = ROOT / "build" / "out"
 sys.path.insert(0, str(ROOT))
 
 import pythonfmu  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import native  # noqa: E402  (build/native.py: the front library)
 from pythonfmu.fmi2slave import Fmi2Slave  # noqa: E402
 
 PYTHONFMU = Path(pythonfmu.__file__).parent
@@ -91,7 +94,7 @@ def content_hash(files: dict[str, Path]) -> str:
         h.update(arc.encode())
         h.update(src.read_bytes())
     h.update(Path(__file__).read_bytes())
-    h.update((PYTHONFMU / "resources/binaries/linux64/libpythonfmu-export.so").read_bytes())
+    h.update(native.content_digest().encode())  # front sources, pythonfmu's .so, python.txt
     return h.hexdigest()
 
 
@@ -122,8 +125,8 @@ def build_one(folder: Path, force: bool = False) -> tuple[Path, bool]:
         for arc, src in files.items():
             z.write(src, arc)
         z.writestr("resources/slavemodule.txt", f"{folder.name}_fmu")
-        z.write(PYTHONFMU / "resources/binaries/linux64/libpythonfmu-export.so",
-                f"binaries/linux64/{model_id}.so")
+        for arc, src in native.fmu_files(model_id).items():
+            z.writestr(arc, src) if isinstance(src, bytes) else z.write(src, arc)
     tmp.replace(target)
     stamp.write_text(digest + "\n")
     return target, True

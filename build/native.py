@@ -1,0 +1,120 @@
+"""The native front library that every FMU ships as ``binaries/linux64/<Model>.so``.
+
+``build/native/fmi2_front.c`` (C99, one file, with its own ``fmi2_types.h``) loads
+libpython when the host is not Python, then pythonfmu's export library — shipped next to it
+as ``binaries/linux64/<Model>_pythonfmu.so`` — and forwards the FMI 2.0 co-simulation API
+to it, turning a call that logged an error into ``fmi2Error`` and guarding the host after
+``fmi2Fatal``. See ``docs/native_hosts.md``.
+
+    compile_front(out_dir)      -> the compiled front (cached by a hash of its sources)
+    fmu_files(model_id)         -> archive name -> file path or bytes, for build_one
+    source_digest()             -> what goes into an FMU's content hash
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+from pathlib import Path
+
+import pythonfmu
+
+HERE = Path(__file__).resolve().parent
+NATIVE = HERE / "native"
+SOURCES = (NATIVE / "fmi2_front.c", NATIVE / "fmi2_types.h")
+#: where the compiled front is cached (build/out is never committed)
+DEFAULT_OUT = HERE / "out" / "native"
+PYTHONFMU_EXPORT = Path(pythonfmu.__file__).parent / "resources/binaries/linux64/libpythonfmu-export.so"
+#: the Python packages the FMUs import; the front checks them when it starts Python itself
+REQUIRED_MODULES = ("numpy", "scipy", "attrs")
+CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wno-format-truncation", "-fPIC", "-shared",
+          "-fvisibility=hidden"]
+LIBS = ["-ldl", "-lpthread"]
+
+
+def source_digest() -> str:
+    """A hash of the front's sources and compiler flags (its cache key)."""
+    h = hashlib.sha256()
+    for src in SOURCES:
+        h.update(src.name.encode())
+        h.update(src.read_bytes())
+    h.update(" ".join(CFLAGS + LIBS).encode())
+    return h.hexdigest()
+
+
+def compile_front(out_dir: Path | str = DEFAULT_OUT, cc: str | None = None) -> Path:
+    """Compile the front library once per source hash; returns the cached ``.so``."""
+    out_dir = Path(out_dir)
+    target = out_dir / f"fmi2_front-{source_digest()[:16]}.so"
+    if target.exists():
+        return target
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cc = cc or os.environ.get("CC") or "gcc"
+    if shutil.which(cc) is None:
+        raise SystemExit(f"build/native.py: the C compiler {cc!r} was not found; install gcc "
+                         f"(the FMUs' native front library is compiled from {SOURCES[0]})")
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
+    os.close(fd)
+    cmd = [cc, *CFLAGS, "-I", str(NATIVE), "-o", tmp, str(SOURCES[0]), *LIBS]
+    result = subprocess.run(cmd, capture_output=True, text=True)
+    if result.returncode != 0:
+        os.unlink(tmp)
+        raise SystemExit(f"compiling the front library failed:\n{' '.join(cmd)}\n{result.stderr}")
+    os.replace(tmp, target)
+    return target
+
+
+def libpython_path() -> str:
+    """The shared libpython of the build interpreter ('' when it has none, e.g. static)."""
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    for name in (sysconfig.get_config_var("LDLIBRARY"), sysconfig.get_config_var("INSTSONAME")):
+        if name and ".so" in name and (Path(libdir) / name).is_file():
+            return str(Path(libdir) / name)
+    return ""
+
+
+def site_dirs() -> list[str]:
+    """The site-packages of the build environment (the venv), purelib first."""
+    paths = sysconfig.get_paths()
+    dirs = []
+    for key in ("purelib", "platlib"):
+        if paths.get(key) and paths[key] not in dirs:
+            dirs.append(paths[key])
+    return dirs
+
+
+def python_txt() -> bytes:
+    """``resources/python.txt``: where a native host finds Python (overridable, see docs)."""
+    lines = [
+        "# Written by build/native.py: the Python the FMU was built with. A native (non-Python)",
+        "# host loads it; TAKEOVER_FMU_LIBPYTHON, TAKEOVER_FMU_PYTHONHOME and",
+        "# TAKEOVER_FMU_SITE_PACKAGES override these values (docs/native_hosts.md).",
+        f"version={sys.version_info.major}.{sys.version_info.minor}",
+        f"libpython={libpython_path()}",
+        f"home={sys.base_prefix}",
+        *(f"site={d}" for d in site_dirs()),
+        f"modules={' '.join(REQUIRED_MODULES)}",
+    ]
+    return ("\n".join(lines) + "\n").encode()
+
+
+def fmu_files(model_id: str, out_dir: Path | str = DEFAULT_OUT) -> dict[str, Path | bytes]:
+    """Archive name -> file (or contents) of the native part of one FMU."""
+    return {
+        f"binaries/linux64/{model_id}.so": compile_front(out_dir),
+        f"binaries/linux64/{model_id}_pythonfmu.so": PYTHONFMU_EXPORT,
+        "resources/python.txt": python_txt(),
+    }
+
+
+def content_digest() -> str:
+    """Everything native that goes into an FMU: the front's sources, pythonfmu's library,
+    and python.txt (it names this machine's Python)."""
+    h = hashlib.sha256(source_digest().encode())
+    h.update(PYTHONFMU_EXPORT.read_bytes())
+    h.update(python_txt())
+    return h.hexdigest()
