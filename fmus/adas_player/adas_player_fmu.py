@@ -1,0 +1,14 @@
+"""AdasPlayer FMU: the ADAS's feedback Nash torque ``T_A``; a thin facade over
+:class:`fmus.common.player.PlayerCore` (shared with the DriverPlayer through
+:class:`fmus.common.player_fmu.PlayerSlave`)."""
+from __future__ import annotations
+
+from fmus.common.player_fmu import PlayerSlave
+
+
+class AdasPlayer(PlayerSlave):
+    """The ADAS player of the takeover game (SPEC.md sections 4 and 9)."""
+
+    description = ("ADAS player of the two-player LQ takeover game: feedback Nash torque "
+                   "T_A = -K_A(alpha) (x - x_ref), re-solved for the current authority alpha.")
+    ROLE, OUTPUT, WHO = "A", "T_A", "ADAS"

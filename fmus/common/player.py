@@ -1,0 +1,199 @@
+"""The game player core shared by the AdasPlayer and DriverPlayer FMUs (no FMI here).
+
+A player knows the vehicle and both players' cost functionals (SPEC.md section 4,
+cooperative information) and plays its feedback Nash strategy
+
+    u_i = -K_i(alpha) (x - x_ref),   K_i = R_i^-1 B_i' P_i,
+
+with ``P_i`` from :mod:`fmus.common.game`. Usage::
+
+    core = PlayerCore("D", PlayerParams())            # the driver, default weights
+    T_D = core.torque(t, x, x_ref, alpha)             # N m
+    K_A, K_D = core.gains(t, alpha)                   # both gains, shape (6,)
+
+State order ``x = [beta, psi_dot, psi, y, delta, delta_dot]``; ``x_ref = [0, psi_dot_ref,
+psi_ref, y_ref, 0, 0]`` (SPEC section 6).
+
+Solver modes (:attr:`PlayerParams.solver`, the FMU's Integer parameter ``solver``):
+
+0. **receding finite horizon, frozen weights** (default; the paper's Algorithm 1): at every
+   call the game over ``[t, t + T_horizon]`` with the current ``alpha`` held is solved and the
+   gain at the start of the horizon applied.
+1. **infinite horizon**: the stabilising solution of the coupled algebraic Riccati equations
+   for the current ``alpha``.
+2. **scheduled horizon**: the weights over ``[t, t + T_horizon]`` follow a known schedule
+   ``alpha(s)`` (a time-scheduled transition), so the gains anticipate the transition. The
+   ``alpha`` argument is then not used: the schedule's own value at ``t`` is.
+
+The solves are not repeated per call: at construction the gains are tabulated as functions
+of ``alpha`` (modes 0, 1) or of ``t`` (mode 2) by :class:`fmus.common.game.GainMap` /
+:class:`~fmus.common.game.ScheduleGainMap`, interpolants whose error against the exact
+solve is measured at construction and refined below ``tol`` (1e-9 relative). A call costs a
+few microseconds and is exact to that tolerance; it is *not* a coarse table.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable, Optional, Sequence
+
+import attrs
+import numpy as np
+
+from .errors import ParameterError
+from .game import Game, GainMap, GameSolverError, ScheduleGainMap
+from .vehicle_data import N_STATES, STATE_NAMES, VehicleParams
+
+ROLES = ("A", "D")
+#: solver modes: index -> name (FMU Integer parameter ``solver``)
+SOLVERS = ("receding", "infinite", "scheduled")
+SOLVER_MAPPING = "0 receding finite horizon (frozen weights), 1 infinite horizon, 2 scheduled horizon"
+
+#: the ADAS's maximal weights (SPEC section 4): lateral position only
+Q_A_DEFAULT = (0.0, 0.0, 0.0, 5.0, 0.0, 0.0)
+#: the default driver's maximal weights: heading 20 1/rad^2 and lateral position 4 1/m^2
+#: (a plausible driver who cares for heading more than the ADAS does; see the README)
+Q_D_DEFAULT = (0.0, 0.0, 20.0, 4.0, 0.0, 0.0)
+ZERO6 = (0.0,) * N_STATES
+
+
+def _weight_vector(name: str, value) -> tuple:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 2:  # a full matrix: symmetric positive semi-definite
+        if arr.shape != (N_STATES, N_STATES) or not np.all(np.isfinite(arr)):
+            raise ParameterError(name, value, f"must be finite with shape ({N_STATES}, {N_STATES})")
+        if not np.allclose(arr, arr.T) or np.linalg.eigvalsh(0.5 * (arr + arr.T)).min() < -1e-12 * max(1, np.abs(arr).max()):
+            raise ParameterError(name, value, "must be symmetric positive semi-definite")
+        return tuple(map(tuple, arr))
+    if arr.shape != (N_STATES,):
+        raise ParameterError(name, value, f"must have {N_STATES} diagonal entries (state order {STATE_NAMES})")
+    for state, q in zip(STATE_NAMES, arr):
+        if not (math.isfinite(q) and q >= 0.0):
+            raise ParameterError(f"{name}[{state}]", float(q), "weight must be a finite number >= 0")
+    return tuple(float(q) for q in arr)
+
+
+@attrs.frozen(kw_only=True)
+class PlayerParams:
+    """Everything a player knows: the vehicle, both cost functionals, horizon, solver mode.
+
+    Weights are the *maximal* ones: ``Q_A = (1 - alpha) Q_A_max``, ``Q_D = alpha Q_D_max``
+    (SPEC section 2); the terminal weights ``S_*_max`` follow the same authority factor.
+    Each weight is a diagonal (6 entries, state order) or a full 6x6 PSD matrix.
+    """
+
+    vehicle: VehicleParams = attrs.field(factory=VehicleParams)
+    Q_A_max: tuple = Q_A_DEFAULT
+    R_A: float = 1.0
+    Q_D_max: tuple = Q_D_DEFAULT
+    R_D: float = 1.0
+    S_A_max: tuple = ZERO6
+    S_D_max: tuple = ZERO6
+    T_horizon: float = 1.5  #: preview horizon [s]
+    solver: int = 0  #: 0 receding (frozen weights), 1 infinite, 2 scheduled
+
+    def validate(self) -> "PlayerParams":
+        """Raise :class:`ParameterError` naming the first invalid parameter; return self."""
+        self.vehicle.validate()
+        for name in ("Q_A_max", "Q_D_max", "S_A_max", "S_D_max"):
+            _weight_vector(name, getattr(self, name))
+        for name in ("R_A", "R_D"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ParameterError(name, value, "must be a finite number > 0")
+        if not (math.isfinite(self.T_horizon) and self.T_horizon > 0):
+            raise ParameterError("T_horizon", self.T_horizon, "must be a finite number > 0 s")
+        if self.solver not in range(len(SOLVERS)):
+            raise ParameterError("solver", self.solver, f"must be one of {SOLVER_MAPPING}")
+        return self
+
+    def game(self) -> Game:
+        A, B = self.vehicle.matrices()
+        return Game(A, B, B, np.asarray(self.Q_A_max, float), np.asarray(self.Q_D_max, float),
+                    self.R_A, self.R_D, self.T_horizon, np.asarray(self.S_A_max, float),
+                    np.asarray(self.S_D_max, float))
+
+
+def transition_schedule(transition) -> tuple[Callable, tuple[float, float]]:
+    """``(alpha(s), breakpoints)`` of a schedulable transition (:mod:`fmus.common.transition`)."""
+    from .transition import alpha_array, is_schedulable  # lazy: only mode 2 needs it
+
+    transition.validate()
+    if not is_schedulable(transition.strategy):
+        raise ParameterError("strategy", transition.strategy,
+                             "the adaptive transition depends on the tracking errors, so it is not "
+                             "known in advance: it cannot be used with solver = 2 (scheduled horizon)")
+    return (lambda s: alpha_array(transition, s)), (float(transition.t_S), float(transition.t_E))
+
+
+class PlayerCore:
+    """One player (``role`` "A": ADAS, "D": driver) of the takeover game.
+
+    ``schedule``/``breakpoints`` (or ``transition``, a :class:`fmus.common.transition.
+    TransitionParams`) are needed for ``solver = 2`` only: ``schedule(s)`` is alpha at time
+    ``s``, smooth between ``breakpoints`` and constant before the first and after the last.
+    Raises :class:`ParameterError` for invalid parameters and
+    :class:`fmus.common.game.GameSolverError` when the game has no solution of the kind asked
+    (e.g. no stabilising infinite-horizon solution).
+    """
+
+    def __init__(self, role: str, params: Optional[PlayerParams] = None, *,
+                 schedule: Optional[Callable] = None, breakpoints: Sequence[float] = (),
+                 transition=None, tol: float = 1e-9):
+        if role not in ROLES:
+            raise ParameterError("role", role, "must be 'A' (ADAS) or 'D' (driver)", kind="argument")
+        self.role = role
+        self.params = (PlayerParams() if params is None else params).validate()
+        self.game = self.params.game()
+        self.mode = SOLVERS[self.params.solver]
+        self.schedule = None
+        self.gain_map: Optional[GainMap] = None
+        self.schedule_map: Optional[ScheduleGainMap] = None
+        if self.mode == "scheduled":
+            if transition is not None:
+                schedule, breakpoints = transition_schedule(transition)
+            if schedule is None:
+                raise ParameterError("schedule", None, "solver = 2 (scheduled horizon) needs the "
+                                     "transition's schedule alpha(t)", kind="argument")
+            self.schedule = schedule
+            frozen = GainMap(self.game, "finite", tol)  # the constant ends before/after
+            self.schedule_map = ScheduleGainMap(self.game, schedule, breakpoints, tol=min(tol, 1e-10),
+                                                frozen=frozen)
+        else:
+            self.gain_map = GainMap(self.game, "finite" if self.mode == "receding" else "infinite", tol)
+        self._own_gain = (self.gain_map.gain_A if role == "A" else self.gain_map.gain_D) \
+            if self.gain_map is not None else None
+        self._index = 0 if role == "A" else 1
+
+    # ------------------------------------------------------------------ the law
+    def gains(self, t: float, alpha: float):
+        """``(K_A, K_D)`` [N m per state unit] at time ``t`` [s] and driver authority ``alpha``."""
+        if self.schedule_map is not None:
+            return self.schedule_map(t)
+        return self.gain_map(_check_alpha(alpha))
+
+    def gain(self, t: float, alpha: float) -> np.ndarray:
+        """This player's own gain ``K_i`` (shape (6,))."""
+        if self.schedule_map is not None:
+            return self.schedule_map(t)[self._index]
+        return self._own_gain(_check_alpha(alpha))
+
+    def torque(self, t: float, x, x_ref, alpha: float) -> float:
+        """This player's torque ``u_i = -K_i (x - x_ref)`` [N m].
+
+        ``x``, ``x_ref``: arrays of 6 in state order; ``alpha``: the driver's authority in
+        [0, 1] (ignored with the scheduled horizon, which uses its own schedule).
+        """
+        return -float(self.gain(t, alpha) @ (np.asarray(x, float) - np.asarray(x_ref, float)))
+
+
+def _check_alpha(alpha: float) -> float:
+    a = float(alpha)
+    if not (0.0 <= a <= 1.0):
+        if math.isfinite(a) and -1e-12 <= a <= 1.0 + 1e-12:  # rounding of an upstream 1 - x
+            return min(max(a, 0.0), 1.0)
+        raise ParameterError("alpha", alpha, "the driver's authority must be in [0, 1]", kind="input")
+    return a
+
+
+__all__ = ["PlayerCore", "PlayerParams", "ROLES", "SOLVERS", "SOLVER_MAPPING", "Q_A_DEFAULT",
+           "Q_D_DEFAULT", "transition_schedule", "GameSolverError"]

@@ -1,0 +1,167 @@
+"""The FMI facade shared by the AdasPlayer and DriverPlayer FMUs (over :class:`PlayerCore`).
+
+Both FMUs have the same variables but their output (``T_A`` / ``T_D``); a subclass only
+names its role. The output has direct feedthrough from all ten inputs: it is computed
+lazily when read, from the current inputs and the FMU's current time (the start time after
+initialization, then the end of the last doStep), and cached until an input is set or the
+time advances. A master that sets the inputs at ``t_k`` and reads the torque before stepping
+gets ``u(t_k)``.
+
+A non-finite input (or an ``alpha`` outside [0, 1]) makes ``doStep`` fail with a message
+naming the input and its value; reading the torque then logs the same error and returns
+NaN (not the last valid torque: a stale value would hide the failure, a NaN propagates to
+the vehicle, whose own doStep then refuses it).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import ParameterError
+from .fmi import Slave, check_range
+from .game import GameSolverError
+from .player import (PlayerCore, PlayerParams, Q_A_DEFAULT, Q_D_DEFAULT, SOLVER_MAPPING, SOLVERS,
+                     ZERO6)
+from .vehicle_data import N_STATES, STATE_DESCRIPTIONS, STATE_NAMES, STATE_UNITS, VehicleParams
+
+REFERENCES = (("y_ref", "m", "reference lateral position"),
+              ("psi_ref", "rad", "reference yaw angle (kinematic heading)"),
+              ("psi_dot_ref", "rad/s", "reference yaw rate"))
+INPUTS = STATE_NAMES + tuple(r[0] for r in REFERENCES) + ("alpha",)
+
+_finite = check_range()
+_weight = check_range(0.0)
+_positive = check_range(0.0, lo_open=True)
+_horizon = check_range(0.0, 600.0, lo_open=True, unit="s")
+
+
+def _check_vehicle_datum(name, value):
+    VehicleParams.FIELDS[name][2](name, value, VehicleParams.FIELDS[name][0])
+
+
+def _check_solver(name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 <= value < len(SOLVERS):
+        raise ParameterError(name, value, f"must be one of {SOLVER_MAPPING}")
+
+
+def _check_strategy(name, value):
+    from .transition import strategy_index
+    strategy_index(value)
+
+
+class PlayerSlave(Slave):
+    """Facade of one game player; subclasses set :attr:`ROLE` ("A"/"D") and :attr:`OUTPUT`."""
+
+    ROLE = "A"
+    OUTPUT = "T_A"
+    WHO = "ADAS"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        vehicle = VehicleParams()
+        for name, (unit, desc, _) in VehicleParams.FIELDS.items():
+            self.parameter(name, float(getattr(vehicle, name)), unit, desc, check=_check_vehicle_datum)
+        for player, who, Q in (("A", "ADAS", Q_A_DEFAULT), ("D", "driver", Q_D_DEFAULT)):
+            for state, q, desc in zip(STATE_NAMES, Q, STATE_DESCRIPTIONS):
+                self.parameter(f"Q_{player}_{state}", float(q), "1",
+                               f"{who}'s maximal state weight on the {desc} ({state}); "
+                               f"Q_{player} = {'(1 - alpha)' if player == 'A' else 'alpha'} Q_{player}_max; >= 0",
+                               check=_weight, min=0.0)
+            self.parameter(f"R_{player}", 1.0, "1", f"{who}'s torque weight R_{player}; > 0",
+                           check=_positive, min=0.0)
+            for state, desc in zip(STATE_NAMES, STATE_DESCRIPTIONS):
+                self.parameter(f"S_{player}_{state}", 0.0, "1",
+                               f"{who}'s maximal terminal weight on the {desc} ({state}) at the end of the "
+                               f"horizon; scaled by the authority like Q_{player}; >= 0", check=_weight, min=0.0)
+        self.parameter("T_horizon", 1.5, "s", "preview horizon of the game; > 0", check=_horizon,
+                       min=0.0, max=600.0)
+        self.parameter("solver", 0, None, f"game solution: {SOLVER_MAPPING}", check=_check_solver,
+                       kind="Integer", min=0, max=len(SOLVERS) - 1)
+        # the transition, for solver = 2 only (the same names as the Arbiter's parameters)
+        from .transition import STRATEGY_MAPPING, TransitionParams
+        d = TransitionParams(strategy=1)
+        self.parameter("strategy", d.index, None, f"solver = 2 only: the transition scheduled over the "
+                       f"horizon: {STRATEGY_MAPPING} (adaptive is not schedulable)",
+                       check=_check_strategy, kind="Integer", min=0, max=5)
+        self.parameter("t_S", d.t_S, "s", "solver = 2 only: start of the takeover window", check=_finite)
+        self.parameter("t_E", d.t_E, "s", "solver = 2 only: end of the takeover window; > t_S", check=_finite)
+        self.parameter("k", d.k, "1", "solver = 2 only: sigmoid steepness", check=_finite)
+        self.parameter("lambda", d.lam, "1", "solver = 2 only: exponential rate; > 1", check=_finite)
+        for name, unit, desc in zip(STATE_NAMES, STATE_UNITS, STATE_DESCRIPTIONS):
+            self.input(name, 0.0, unit, desc)
+        for name, unit, desc in REFERENCES:
+            self.input(name, 0.0, unit, desc)
+        self.input("alpha", 0.0, "1", "driver's control authority in [0, 1] (not used with solver = 2)")
+        self.output(self.OUTPUT, "N.m", f"{self.WHO}'s torque on the steering wheel, "
+                    f"-K_{self.ROLE} (x - x_ref)", depends_on=INPUTS, getter=self._torque)
+        from .transition import TickClock
+        self.clock = TickClock(0.0)
+        self._cached = None  # the torque for the current inputs and time, once computed
+
+    # ------------------------------------------------------------------ FMI side
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.clock.reset(start_time)
+        self._cached = None
+
+    def _vector(self, prefix: str) -> tuple:
+        return tuple(float(getattr(self, f"{prefix}_{s}")) for s in STATE_NAMES)
+
+    def make_core(self) -> PlayerCore:
+        params = PlayerParams(
+            vehicle=VehicleParams(**{name: float(getattr(self, name)) for name in VehicleParams.FIELDS}),
+            Q_A_max=self._vector("Q_A"), R_A=float(self.R_A), Q_D_max=self._vector("Q_D"),
+            R_D=float(self.R_D), S_A_max=self._vector("S_A"), S_D_max=self._vector("S_D"),
+            T_horizon=float(self.T_horizon), solver=int(self.solver))
+        transition = None
+        if params.solver == 2:
+            from .transition import TransitionParams
+            transition = TransitionParams(strategy=int(self.strategy), t_S=float(self.t_S),
+                                          t_E=float(self.t_E), k=float(self.k),
+                                          lam=float(getattr(self, "lambda")))
+        try:
+            core = PlayerCore(self.ROLE, params, transition=transition)
+        except GameSolverError as e:
+            raise ParameterError("solver", int(self.solver), str(e)) from e
+        self._cached = None
+        return core
+
+    def set_real(self, vrs, values):
+        self._cached = None
+        super().set_real(vrs, values)
+
+    def _inputs(self):
+        """``(x, x_ref, alpha)`` from the inputs; ParameterError naming a bad input."""
+        values = [getattr(self, name) for name in INPUTS]
+        for name, value in zip(INPUTS, values):
+            if not math.isfinite(value):
+                raise ParameterError(name, value, "input must be finite", kind="input")
+        alpha = values[9]
+        if self.core.schedule_map is None and not (-1e-12 <= alpha <= 1.0 + 1e-12):
+            raise ParameterError("alpha", alpha, "the driver's authority must be in [0, 1]", kind="input")
+        x = np.array(values[:N_STATES])
+        x_ref = np.array((0.0, values[8], values[7], values[6], 0.0, 0.0))
+        return x, x_ref, alpha
+
+    def step(self, t: float, h: float) -> None:
+        self._inputs()  # a bad input fails the step, naming it
+        self.clock.advance(t, h)
+        self._cached = None
+
+    def _torque(self) -> float:
+        if self._cached is not None:
+            return self._cached
+        if self.core is None:  # before or after a failed initialization
+            return 0.0
+        try:
+            x, x_ref, alpha = self._inputs()
+        except ParameterError as e:
+            self._error(f"{self.OUTPUT} at t = {self.clock.time:.6g} s is undefined: {e}")
+            return math.nan
+        self._cached = self.core.torque(self.clock.time, x, x_ref, alpha)
+        return self._cached
+
+    @property
+    def time(self) -> float:
+        """The FMU's current time [s]."""
+        return self.clock.time

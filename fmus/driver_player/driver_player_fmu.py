@@ -1,0 +1,14 @@
+"""DriverPlayer FMU: the driver's feedback Nash torque ``T_D``; a thin facade over
+:class:`fmus.common.player.PlayerCore` (shared with the AdasPlayer through
+:class:`fmus.common.player_fmu.PlayerSlave`)."""
+from __future__ import annotations
+
+from fmus.common.player_fmu import PlayerSlave
+
+
+class DriverPlayer(PlayerSlave):
+    """The driver player of the takeover game (SPEC.md sections 4 and 9)."""
+
+    description = ("Driver player of the two-player LQ takeover game: feedback Nash torque "
+                   "T_D = -K_D(alpha) (x - x_ref), re-solved for the current authority alpha.")
+    ROLE, OUTPUT, WHO = "D", "T_D", "driver"
