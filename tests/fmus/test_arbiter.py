@@ -156,12 +156,23 @@ def test_fmu_state_round_trip(arbiter):
     arbiter.slave.freeFMUstate(state)
 
 
-def _init_fails(fmu, *needles):
-    """Initialization failed: an error naming the parameter and value, and doStep is refused."""
+def _set_and_init(fmu, params):
+    """Set the parameters and end initialization. A refusal surfaces either as an error
+    status (an exception from fmpy: the native front library maps a logged error to
+    fmi2Error) or as the logged error alone; the log is asserted on, not the status."""
+    for name, value in params.items():
+        try:
+            fmu.set(**{name: value})
+        except Exception:
+            pass
     try:
         fmu.slave.exitInitializationMode()
     except Exception:
         pass
+
+
+def _init_fails(fmu, *needles):
+    """Initialization failed: an error naming the parameter and value, and doStep is refused."""
     with pytest.raises(Exception):
         fmu.slave.doStep(0.0, H)
     failed = [m for m in fmu.errors() if "initialization failed" in m]
@@ -182,14 +193,19 @@ def _init_fails(fmu, *needles):
 def test_bad_parameters_fail_initialization_with_a_message_naming_them(arbiter, params, needles):
     arbiter.slave.setupExperiment(startTime=0.0)
     arbiter.slave.enterInitializationMode()
-    arbiter.set(**params)
+    _set_and_init(arbiter, params)
     _init_fails(arbiter, *needles)
 
 
 def test_non_finite_input_is_reported(arbiter):
     arbiter.initialize(strategy=5)
     arbiter.set(y=math.nan)
-    assert math.isnan(alpha(arbiter))
+    try:
+        assert math.isnan(alpha(arbiter))
+    except AssertionError:
+        raise
+    except Exception:  # fmi2GetReal reported the logged error as fmi2Error
+        pass
     assert any("input y = nan" in m for m in arbiter.errors())
     with pytest.raises(Exception):
         arbiter.slave.doStep(0.0, H)

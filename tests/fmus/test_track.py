@@ -230,7 +230,13 @@ def _init_errors(track_fmu, **params):
     try:
         fmu.slave.setupExperiment(startTime=0.0)
         fmu.slave.enterInitializationMode()
-        fmu.set(**params)
+        # a refusal surfaces as an exception (fmi2Error) or only as the logged error:
+        # the log is asserted on
+        for name, value in params.items():
+            try:
+                fmu.set(**{name: value})
+            except Exception:
+                pass
         try:
             fmu.slave.exitInitializationMode()
         except Exception:
