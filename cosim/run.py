@@ -1,0 +1,118 @@
+"""Running the system: :class:`Runner` loads the FMUs once and runs many times.
+
+    runner = Runner()                                   # the repository's system
+    result = runner.run({"Track.maneuver": 1, "strategy": 5})
+    result.metrics["E"]; result.record["Vehicle.y"]; result.write("results/run")
+    runner.close()
+
+Between runs every FMU is reset with ``fmi2Reset`` (for pythonfmu this re-creates the
+Python slave object, so nothing of the previous run survives: reset, not reload).
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+import attrs
+import numpy as np
+
+from . import metrics as _metrics
+from .master import Failure, Master, algorithm_class
+from .recorder import Recorder, write_csv, write_json
+from .system import System, apply_overrides, load_system
+
+
+@attrs.define
+class RunResult:
+    system: System
+    ordering: str
+    parameters: dict
+    record: Recorder
+    failure: Optional[Failure]
+    wall: float
+    n_steps: int
+    step_times: Any = None  # per-step wall times [s] when timed
+
+    @property
+    def ok(self) -> bool:
+        return self.failure is None
+
+    @property
+    def metrics(self) -> Optional[dict]:
+        if self.record.n < 2:
+            return None
+        try:
+            return _metrics.run_metrics(self.record.as_dict())
+        except KeyError:
+            return None
+
+    def summary(self) -> dict:
+        return {
+            "system": str(self.system.path),
+            "ordering": self.ordering,
+            "step_size": self.system.step_size,
+            "steps_requested": self.n_steps,
+            "ticks_recorded": self.record.n,
+            "t_end": float(self.record.time[-1]) if self.record.n else None,
+            "status": "ok" if self.ok else "failed",
+            "failure": None if self.ok else {"component": self.failure.component,
+                                             "time": self.failure.time, "reason": self.failure.reason,
+                                             "message": str(self.failure)},
+            "wall_time_s": self.wall,
+            "metrics": self.metrics,
+            "parameters": {c: {p.name: p.value for p in ps.values()} for c, ps in self.parameters.items()},
+        }
+
+    def write(self, out, stem: str = "results") -> tuple[Path, Path]:
+        """Write ``<out>/<stem>.csv`` and ``<out>/<stem>.json`` (everything recorded so far)."""
+        out = Path(out)
+        return write_csv(out / f"{stem}.csv", self.record), write_json(out / f"{stem}.json", self.summary())
+
+
+class Runner:
+    """Loads a system's FMUs once; :meth:`run` as often as needed with other parameters."""
+
+    def __init__(self, system: System | str | Path | None = None):
+        self.system = system if isinstance(system, System) else load_system(system)
+        if not self.system.validated:
+            self.system.validate()
+        self.master = Master(self.system)
+
+    def run(self, overrides: Optional[dict[str, Any]] = None, ordering: str = "gauss-seidel",
+            stop_time: Optional[float] = None, progress: Optional[Callable[[float], None]] = None,
+            timed: bool = False) -> RunResult:
+        m = self.master
+        params = apply_overrides(self.system, overrides or {})
+        algo = algorithm_class(ordering)(m)
+        stop = self.system.stop_time if stop_time is None else stop_time
+        if stop is None:
+            stop = 10.0
+        n_steps = int(round((stop - self.system.start_time) * 1e9 / m.h_ns))
+        k0 = int(round(self.system.start_time * 1e9 / m.h_ns))
+        rec = Recorder(m.columns, n_steps + 1, m.h_ns, k0)
+        t_start = time.perf_counter()
+        failure = m.initialize(params, algo, stop)
+        step_times = None
+        if failure is None:
+            prog = None if progress is None else (lambda k: progress((k - k0) / max(n_steps, 1)))
+            stamps = np.empty(n_steps + 1) if timed else None
+            _, failure = algo.run(n_steps, k0, rec.observe, prog, stamps)
+            if timed:
+                step_times = np.diff(stamps) if failure is None else None
+        wall = time.perf_counter() - t_start
+        return RunResult(self.system, algo.name, params, rec, failure, wall, n_steps, step_times)
+
+    def close(self) -> None:
+        self.master.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def run_once(overrides=None, system=None, **kw) -> RunResult:
+    with Runner(system) as r:
+        return r.run(overrides, **kw)
