@@ -80,13 +80,21 @@ class Arbiter(Slave):
         self.clock.advance(t, h)
 
     def _alpha(self) -> float:
-        if self.core is None:  # before or after a failed initialization
-            return 0.0
+        params = self.core
+        if params is None:
+            # in initialization mode (an initial unknown): from the parameters as set so
+            # far; 0 if they are invalid (exitInitializationMode reports why)
+            if self.failed is not None:
+                return 0.0
+            try:
+                params = self.make_core()
+            except ParameterError:
+                return 0.0
         error = self._inputs_invalid()
         if error is not None:
             self._error(f"alpha at t = {self.clock.time:.6g} s is undefined: {error}")
             return math.nan
-        return alpha_of(self.core, self.clock.time, self.y - self.y_ref, self.psi - self.psi_ref)
+        return alpha_of(params, self.clock.time, self.y - self.y_ref, self.psi - self.psi_ref)
 
     @property
     def time(self) -> float:

@@ -101,6 +101,18 @@ def test_boundaries_right_after_initialization(arbiter_fmu, index, name):
             fmu.close()
 
 
+def test_alpha_is_an_initial_unknown(arbiter):
+    """In initialization mode alpha already follows the parameters and inputs at the start time."""
+    arbiter.slave.setupExperiment(startTime=4.0)
+    arbiter.slave.enterInitializationMode()
+    arbiter.set(strategy=5, y=0.2)
+    assert alpha(arbiter) == pytest.approx(0.4, abs=1e-14)
+    arbiter.set(strategy=1)
+    assert alpha(arbiter) == pytest.approx(0.2, abs=1e-14)
+    arbiter.slave.exitInitializationMode()
+    assert alpha(arbiter) == pytest.approx(0.2, abs=1e-14)
+
+
 def test_variable_steps_use_the_time_the_master_reports(arbiter):
     arbiter.initialize(strategy=STRATEGIES.index("sigmoid"), k=12.0)
     rng = np.random.default_rng(4)
