@@ -45,7 +45,7 @@ from __future__ import annotations
 import math
 import re
 from pathlib import Path
-from typing import Iterable, Optional, Sequence
+from typing import Optional
 
 import attrs
 import numpy as np
@@ -267,13 +267,6 @@ class Reference:
                 bc = "not-a-knot" if len(t) > 3 else "natural"
                 self._interp = CubicSpline(t, y, bc_type=bc, extrapolate=False)
 
-    @classmethod
-    def from_transitions(cls, transitions: Iterable[Transition], v: float, profile: int = QUINTIC):
-        """A reference made of arbitrary transitions (e.g. for tests or new maneuvers)."""
-        self = cls(ReferenceParams(maneuver=LC, profile=profile, v=v))
-        self.transitions = tuple(transitions)
-        return self
-
     def lateral(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(y, ydot, yddot)`` at the instants ``t`` (arrays); ``yddot = 0`` where linear."""
         t = np.asarray(t, dtype=float)
@@ -309,7 +302,3 @@ class Reference:
             return tuple(float(a[0]) for a in out)
         return out
 
-
-def table_rows(t: Sequence[float], y: Sequence[float]) -> str:
-    """CSV text of a table (with a header), e.g. to write an example table."""
-    return "t,y_ref\n" + "".join(f"{a:.6g},{b:.9g}\n" for a, b in zip(t, y))
