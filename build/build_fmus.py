@@ -157,6 +157,9 @@ def main(argv=None) -> int:
             print(f"{folder.name}: {facade_class(folder).__name__}")
         return 0
     build_all(args.force, args.names or None)
+    if not args.names and all((OUT / f"{m}.fmu").is_file() for m in ("Vehicle", "Track", "Arbiter", "AdasPlayer", "DriverPlayer")):
+        from pack_ssp import pack_ssp  # build/pack_ssp.py: build/out/takeover.ssp
+        print(f"{pack_ssp().relative_to(ROOT)}: packed")
     return 0
 
 
