@@ -9,7 +9,11 @@ Each FMU folder ``fmus/<name>/`` holds one facade script ``<name>_fmu.py`` with 
 
 * ``modelDescription.xml`` written by the facade's ``to_xml`` (units, ModelStructure);
 * ``resources/``: the facade script, the ``fmus`` package reduced to ``fmus/common`` and
-  the FMU's own folder (its core), pythonfmu's Python side, ``slavemodule.txt``;
+  the FMU's own folder (its core), pythonfmu's Python side, ``slavemodule.txt``. The
+  package is bundled under a private name, ``_takeover_<hash>`` (and the facade script as
+  ``<name>_fmu_<hash>.py``), with its imports rewritten: Python imports a module once per
+  process, so under the plain name every FMU in a process would run whichever copy of
+  ``fmus`` was imported first (the project's own, in our master), not the code it ships;
 * ``binaries/linux64/<Model>.so``: the native front library (``build/native.py``), which
   starts Python when the host is not Python, maps logged errors to ``fmi2Error`` and
   forwards every call to ``binaries/linux64/<Model>_pythonfmu.so``, pythonfmu's export
@@ -22,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import re
 import importlib
 import inspect
 import sys
@@ -88,6 +93,28 @@ def payload(folder: Path) -> dict[str, Path]:
     return files
 
 
+_IMPORT_FMUS = re.compile(r"^(\s*(?:from|import)\s+)fmus(?=[.\s])", re.M)
+
+
+def private_names(folder: Path, digest: str) -> tuple[str, str]:
+    """(package, slave module) names under which an FMU ships its code."""
+    return f"_takeover_{digest[:12]}", f"{folder.name}_fmu_{digest[:12]}"
+
+
+def bundled(arc: str, src: Path, package: str, module: str) -> tuple[str, bytes]:
+    """The archive name and content of one payload file in the FMU's private package."""
+    data = src.read_bytes()
+    if arc.startswith("resources/fmus/"):
+        arc = f"resources/{package}/" + arc[len("resources/fmus/"):]
+    elif arc.startswith("resources/") and arc.endswith("_fmu.py") and "/" not in arc[len("resources/"):]:
+        arc = f"resources/{module}.py"
+    else:
+        return arc, data  # pythonfmu's own files
+    if src.suffix == ".py":
+        data = _IMPORT_FMUS.sub(lambda m: m.group(1) + package, data.decode()).encode()
+    return arc, data
+
+
 def content_hash(files: dict[str, Path]) -> str:
     h = hashlib.sha256()
     for arc, src in sorted(files.items()):
@@ -122,9 +149,10 @@ def build_one(folder: Path, force: bool = False) -> tuple[Path, bool]:
     tmp = target.with_suffix(".fmu.part")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("modelDescription.xml", model_description(cls, digest))
+        package, module = private_names(folder, digest)
         for arc, src in files.items():
-            z.write(src, arc)
-        z.writestr("resources/slavemodule.txt", f"{folder.name}_fmu")
+            z.writestr(*bundled(arc, src, package, module))
+        z.writestr("resources/slavemodule.txt", module)
         for arc, src in native.fmu_files(model_id).items():
             z.writestr(arc, src) if isinstance(src, bytes) else z.write(src, arc)
     tmp.replace(target)

@@ -166,9 +166,11 @@ def resolve_table(name: str, resources: Optional[str] = None) -> Path:
     if path.is_absolute():
         candidates = [path]
     else:
-        # the Track's folder as bundled in *this* instance's resources, and as imported
-        # (the two differ when a process loads several Track FMUs: Python imports once)
-        bundled = [Path(resources) / path, Path(resources) / "fmus" / "track" / path] if resources else []
+        # the Track's folder as bundled in *this* instance's resources (the build names the
+        # package privately per build; HERE may be another instance's extraction of the
+        # same FMU, since Python imports a module once per process)
+        package = __name__.split(".")[0]
+        bundled = [Path(resources) / path, Path(resources) / package / "track" / path] if resources else []
         candidates = list(dict.fromkeys(bundled + [HERE / path, Path.cwd() / path]))
     for candidate in candidates:
         if candidate.is_file():
