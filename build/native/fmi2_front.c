@@ -360,6 +360,7 @@ static int initialize_python(void *lib, const PythonSettings *ps, const char *li
     PySysGetObjectFn *sys_get;
     PyUnicodeAsUTF8Fn *as_utf8;
     PyEvalSaveThreadFn *save_thread;
+    int *no_site;
     static wchar_t *home_w = NULL; /* Py_SetPythonHome keeps the pointer */
     char minor[16], stdlib[MAX_PATH + 64], code[16384];
     const char *version;
@@ -411,6 +412,11 @@ static int initialize_python(void *lib, const PythonSettings *ps, const char *li
         }
         set_home(home_w);
     }
+    /* No automatic site: the base installation's site-packages (and the user's) must not come
+     * before the environment's, as in a venv without system site-packages; the site dirs of
+     * python.txt are added below, .pth files included. */
+    LOOKUP(lib, no_site, "Py_NoSiteFlag");
+    if (no_site != NULL && ps->n_site > 0) *no_site = 1;
     init(0); /* 0: leave the host's signal handlers alone */
 
     /* the site-packages (with their .pth files), then the packages the FMUs import */
@@ -517,6 +523,27 @@ static int ensure_python(const char *dir, char *err, size_t esize)
     return 1;
 }
 
+/* pythonfmu's library is never really unloaded (it has STB_GNU_UNIQUE symbols, so dlclose
+ * leaves it in memory), hence at exit() the process destroys its C++ statics (the
+ * shared_ptr to its PyState) and only then runs its unload hook, which assigns to that
+ * destroyed shared_ptr: a double free that corrupts the heap (valgrind: invalid read in
+ * finalizePythonInterpreter; an abort at exit in about one run of five in a native host).
+ * The hook is the exported finalizePythonInterpreter: called from an atexit handler that is
+ * registered after the library was loaded, it runs before those static destructors, and the
+ * hook finds a null pointer later. Instances still alive keep their own reference to the
+ * PyState. The handler also runs when the front itself is dlclosed. */
+typedef void FinalizeFn(void);
+
+static void unload_inner(void)
+{
+    FinalizeFn *finalize = NULL;
+    if (g_inner_handle == NULL) return;
+    LOOKUP(g_inner_handle, finalize, "finalizePythonInterpreter");
+    if (finalize != NULL) finalize();
+    dlclose(g_inner_handle);
+    g_inner_handle = NULL;
+}
+
 /* Load <dir>/<name without .so>_pythonfmu.so; called with g_lock held. */
 static int ensure_inner(const char *dir, const char *file, char *err, size_t esize)
 {
@@ -548,17 +575,10 @@ static int ensure_inner(const char *dir, const char *file, char *err, size_t esi
     }
     g_inner = table;
     g_inner_handle = handle;
+    atexit(unload_inner); /* after dlopen: see unload_inner */
     return 1;
 }
 
-#ifdef __GNUC__
-__attribute__((destructor)) static void front_unload(void)
-{
-    /* pythonfmu's own unload hook runs when its library goes; instances must be freed by now */
-    if (g_inner_handle != NULL) dlclose(g_inner_handle);
-    g_inner_handle = NULL;
-}
-#endif
 
 /* ------------------------------------------------------------------ call wrapping */
 

@@ -1,0 +1,224 @@
+/* host.c - a minimal native (non-Python) FMI 2.0 co-simulation host for the tests.
+ *
+ *   host FMU_DIR [--set VR=VALUE]... [--out VR[,VR...]]... [--step H] [--stop T]
+ *                [--bench N] [--spec FILE]
+ *
+ * FMU_DIR is an extracted FMU. The host reads modelIdentifier and guid from its
+ * modelDescription.xml, dlopens binaries/linux64/<modelIdentifier>.so, instantiates it with a
+ * logger that prints to stderr, sets the Real values of --set in initialization mode, steps
+ * from 0 to --stop at --step, and prints the Real values of --out as CSV on stdout (one row
+ * after initialization, one after every step). --spec FILE reads more of the same options
+ * from a file (whitespace-separated, '#' starts a comment). --bench N times N fmi2GetReal
+ * calls of the outputs and N fmi2DoStep calls afterwards and prints microseconds per call to
+ * stderr. Exit status: 0 ok, 1 usage or loading, 2 fmi2Instantiate returned NULL, 3 a call
+ * failed.
+ */
+#define _XOPEN_SOURCE 700
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "fmi2_types.h"
+
+#define MAX_VARS 256
+
+static unsigned set_vr[MAX_VARS], out_vr[MAX_VARS];
+static double set_value[MAX_VARS];
+static size_t n_set = 0, n_out = 0;
+static double step = 0.01, stop = 1.0;
+static long bench = 0;
+
+static const char *STATUS[] = {"ok", "warning", "discard", "error", "fatal", "pending"};
+
+static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
+                   fmi2String category, fmi2String message, ...)
+{
+    char buf[8192];
+    va_list ap;
+    (void)env;
+    va_start(ap, message);
+    vsnprintf(buf, sizeof buf, message, ap);
+    va_end(ap);
+    fprintf(stderr, "[%s] %s (%s): %s\n", (unsigned)status < 6 ? STATUS[status] : "?",
+            name ? name : "", category ? category : "", buf);
+}
+
+static char *read_file(const char *path)
+{
+    FILE *fp = fopen(path, "rb");
+    long n;
+    char *text;
+    if (fp == NULL) return NULL;
+    fseek(fp, 0, SEEK_END);
+    n = ftell(fp);
+    fseek(fp, 0, SEEK_SET);
+    text = malloc((size_t)n + 1);
+    if (text != NULL && fread(text, 1, (size_t)n, fp) != (size_t)n) { free(text); text = NULL; }
+    if (text != NULL) text[n] = '\0';
+    fclose(fp);
+    return text;
+}
+
+/* the value of attribute `attr` (e.g. ' guid="') after `after` in xml, copied into out */
+static int xml_attribute(const char *xml, const char *after, const char *attr, char *out, size_t size)
+{
+    const char *p = after ? strstr(xml, after) : xml;
+    const char *end;
+    if (p == NULL || (p = strstr(p, attr)) == NULL) return 0;
+    p += strlen(attr);
+    if ((end = strchr(p, '"')) == NULL || (size_t)(end - p) >= size) return 0;
+    memcpy(out, p, (size_t)(end - p));
+    out[end - p] = '\0';
+    return 1;
+}
+
+static int option(const char *key, const char *value);
+
+static int read_spec(const char *path)
+{
+    char *text = read_file(path), *tok, *save = NULL, *line, *lsave = NULL;
+    if (text == NULL) { fprintf(stderr, "host: cannot read spec file %s\n", path); return 0; }
+    for (line = strtok_r(text, "\n", &lsave); line; line = strtok_r(NULL, "\n", &lsave)) {
+        char *hash = strchr(line, '#');
+        char *key = NULL;
+        if (hash) *hash = '\0';
+        for (tok = strtok_r(line, " \t\r", &save); tok; tok = strtok_r(NULL, " \t\r", &save)) {
+            if (key == NULL) { key = tok; continue; }
+            if (!option(key, tok)) { free(text); return 0; }
+            key = NULL;
+        }
+        if (key != NULL) { fprintf(stderr, "host: %s needs a value\n", key); free(text); return 0; }
+    }
+    free(text);
+    return 1;
+}
+
+static int option(const char *key, const char *value)
+{
+    if (strcmp(key, "--set") == 0) {
+        char *eq = strchr(value, '=');
+        if (eq == NULL || n_set >= MAX_VARS) { fprintf(stderr, "host: bad --set %s\n", value); return 0; }
+        set_vr[n_set] = (unsigned)strtoul(value, NULL, 10);
+        set_value[n_set++] = strtod(eq + 1, NULL);
+    } else if (strcmp(key, "--out") == 0) {
+        char *copy = strdup(value), *tok, *save = NULL;
+        for (tok = strtok_r(copy, ",", &save); tok && n_out < MAX_VARS; tok = strtok_r(NULL, ",", &save))
+            out_vr[n_out++] = (unsigned)strtoul(tok, NULL, 10);
+        free(copy);
+    } else if (strcmp(key, "--step") == 0) {
+        step = strtod(value, NULL);
+    } else if (strcmp(key, "--stop") == 0) {
+        stop = strtod(value, NULL);
+    } else if (strcmp(key, "--bench") == 0) {
+        bench = strtol(value, NULL, 10);
+    } else if (strcmp(key, "--spec") == 0) {
+        return read_spec(value);
+    } else {
+        fprintf(stderr, "host: unknown option %s\n", key);
+        return 0;
+    }
+    return 1;
+}
+
+#define LOAD(name) (*(void **)(&name) = dlsym(lib, "fmi2" #name))
+#define CHECK(call)                                                                       \
+    do {                                                                                  \
+        fmi2Status s_ = (call);                                                           \
+        if (s_ > fmi2Warning) {                                                           \
+            fprintf(stderr, "host: %s returned %s\n", #call, STATUS[s_ < 6 ? s_ : 5]);    \
+            return 3;                                                                     \
+        }                                                                                 \
+    } while (0)
+
+static double now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+int main(int argc, char **argv)
+{
+    char path[4096], model_id[256], guid[256], uri[4200];
+    fmi2InstantiateTYPE *Instantiate;
+    fmi2FreeInstanceTYPE *FreeInstance;
+    fmi2SetupExperimentTYPE *SetupExperiment;
+    fmi2EnterInitializationModeTYPE *EnterInitializationMode;
+    fmi2ExitInitializationModeTYPE *ExitInitializationMode;
+    fmi2SetRealTYPE *SetReal;
+    fmi2GetRealTYPE *GetReal;
+    fmi2DoStepTYPE *DoStep;
+    fmi2TerminateTYPE *Terminate;
+    fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
+    double values[MAX_VARS], t = 0.0;
+    fmi2Component c;
+    char *xml, *dir;
+    void *lib;
+    long k, n_steps;
+    int i;
+    size_t j;
+
+    if (argc < 2) { fprintf(stderr, "usage: host FMU_DIR [options] (see host.c)\n"); return 1; }
+    dir = realpath(argv[1], NULL);
+    if (dir == NULL) { fprintf(stderr, "host: no such directory %s\n", argv[1]); return 1; }
+    for (i = 2; i + 1 < argc; i += 2)
+        if (!option(argv[i], argv[i + 1])) return 1;
+    if (i < argc) { fprintf(stderr, "host: %s needs a value\n", argv[i]); return 1; }
+
+    snprintf(path, sizeof path, "%s/modelDescription.xml", dir);
+    if ((xml = read_file(path)) == NULL) { fprintf(stderr, "host: cannot read %s\n", path); return 1; }
+    if (!xml_attribute(xml, "<CoSimulation", "modelIdentifier=\"", model_id, sizeof model_id) ||
+        !xml_attribute(xml, "<fmiModelDescription", " guid=\"", guid, sizeof guid)) {
+        fprintf(stderr, "host: no modelIdentifier or guid in %s\n", path);
+        return 1;
+    }
+    free(xml);
+    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, model_id);
+    if ((lib = dlopen(path, RTLD_NOW | RTLD_LOCAL)) == NULL) {
+        fprintf(stderr, "host: dlopen %s: %s\n", path, dlerror());
+        return 1;
+    }
+    if (!LOAD(Instantiate) || !LOAD(FreeInstance) || !LOAD(SetupExperiment) ||
+        !LOAD(EnterInitializationMode) || !LOAD(ExitInitializationMode) || !LOAD(SetReal) ||
+        !LOAD(GetReal) || !LOAD(DoStep) || !LOAD(Terminate)) {
+        fprintf(stderr, "host: %s lacks an FMI 2.0 function\n", path);
+        return 1;
+    }
+    snprintf(uri, sizeof uri, "file://%s/resources", dir);
+    c = Instantiate("native_host", fmi2CoSimulation, guid, uri, &callbacks, fmi2False, fmi2False);
+    if (c == NULL) { fprintf(stderr, "host: fmi2Instantiate returned NULL\n"); return 2; }
+    CHECK(SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2True, stop));
+    CHECK(EnterInitializationMode(c));
+    for (j = 0; j < n_set; j++) CHECK(SetReal(c, &set_vr[j], 1, &set_value[j]));
+    CHECK(ExitInitializationMode(c));
+
+    printf("time");
+    for (j = 0; j < n_out; j++) printf(",%u", out_vr[j]);
+    printf("\n");
+    n_steps = (long)(stop / step + 0.5);
+    for (k = 0; k <= n_steps; k++) {
+        if (k > 0) {
+            CHECK(DoStep(c, t, step, fmi2True));
+            t = k * step; /* integer ticks: no drift */
+        }
+        if (n_out) CHECK(GetReal(c, out_vr, n_out, values));
+        printf("%.17g", t);
+        for (j = 0; j < n_out; j++) printf(",%.17g", values[j]);
+        printf("\n");
+    }
+    if (bench > 0) {
+        double t0 = now();
+        for (k = 0; k < bench; k++) CHECK(GetReal(c, out_vr, n_out ? n_out : 1, values));
+        fprintf(stderr, "bench fmi2GetReal(%zu values): %.3f us/call\n", n_out, 1e6 * (now() - t0) / bench);
+        t0 = now();
+        for (k = 0; k < bench; k++) CHECK(DoStep(c, t + k * step, step, fmi2True));
+        fprintf(stderr, "bench fmi2DoStep: %.3f us/call\n", 1e6 * (now() - t0) / bench);
+    }
+    CHECK(Terminate(c));
+    FreeInstance(c);
+    free(dir);
+    return 0;
+}
