@@ -1,0 +1,214 @@
+"""The native front library (build/native/fmi2_front.c) that every FMU ships as its binary.
+
+Through fmpy (a Python host: the front must use the host's interpreter) and through a
+native C host (tests/native/host.c, run with a clean environment: the front must load
+libpython and find the venv's packages by itself).
+"""
+from __future__ import annotations
+
+import csv
+import importlib.util
+import io
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+
+ROOT = Path(__file__).resolve().parents[2]
+HOST_C = Path(__file__).resolve().parent / "host.c"
+sys.path.insert(0, str(ROOT / "tests"))
+from harness import open_fmu  # noqa: E402
+
+CLEAN_ENV = {"PATH": "/usr/bin:/bin"}  # no LD_PRELOAD, no PYTHON*, no LD_LIBRARY_PATH
+STATES = ["beta", "psi_dot", "psi", "y", "delta", "delta_dot"]
+
+
+def _load(name: str, path: Path):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def vehicle_fmu() -> Path:
+    build = _load("build_fmus_for_native_tests", ROOT / "build" / "build_fmus.py")
+    (path,) = build.build_all(only=["vehicle"], quiet=True)
+    return path
+
+
+@pytest.fixture(scope="module")
+def vehicle_dir(vehicle_fmu, tmp_path_factory) -> Path:
+    return Path(extract(str(vehicle_fmu), unzipdir=str(tmp_path_factory.mktemp("vehicle_fmu"))))
+
+
+@pytest.fixture(scope="module")
+def host(tmp_path_factory) -> Path:
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc is needed to compile the native test host")
+    exe = tmp_path_factory.mktemp("host") / "host"
+    subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-I",
+                    str(ROOT / "build" / "native"), "-o", str(exe), str(HOST_C), "-ldl"], check=True)
+    return exe
+
+
+@pytest.fixture
+def vehicle(vehicle_fmu):
+    fmu = open_fmu(vehicle_fmu, "vehicle")
+    yield fmu
+    fmu.close()
+
+
+def run_host(host: Path, fmu_dir: Path, *args: str, env: dict | None = None):
+    return subprocess.run([str(host), str(fmu_dir), *args], capture_output=True, text=True,
+                          env={**CLEAN_ENV, **(env or {})}, timeout=60)
+
+
+def outputs_of(fmu_dir: Path) -> list:
+    md = read_model_description(str(fmu_dir))
+    return [v for v in md.modelVariables if v.causality == "output"]
+
+
+def host_run_csv(result) -> tuple[list[int], np.ndarray]:
+    assert result.returncode == 0, result.stderr
+    rows = list(csv.reader(io.StringIO(result.stdout)))
+    return [int(vr) for vr in rows[0][1:]], np.array(rows[1:], dtype=float)
+
+
+# ------------------------------------------------------------------ the FMU layout
+
+def test_fmu_ships_front_pythonfmu_library_and_python_txt(vehicle_dir):
+    linux64 = vehicle_dir / "binaries" / "linux64"
+    assert sorted(p.name for p in linux64.iterdir()) == ["Vehicle.so", "Vehicle_pythonfmu.so"]
+    settings = dict(line.split("=", 1) for line in (vehicle_dir / "resources" / "python.txt")
+                    .read_text().splitlines() if "=" in line and not line.startswith("#"))
+    assert settings["version"] == f"{sys.version_info.major}.{sys.version_info.minor}"
+    assert Path(settings["libpython"]).is_file()
+    assert Path(settings["home"]) == Path(sys.base_prefix)
+
+
+def test_front_is_compiled_once_and_cached(tmp_path):
+    native = _load("native_for_tests", ROOT / "build" / "native.py")
+    first = native.compile_front(tmp_path)
+    mtime = first.stat().st_mtime_ns
+    assert native.compile_front(tmp_path) == first and first.stat().st_mtime_ns == mtime
+    assert native.source_digest()[:16] in first.name
+
+
+# ------------------------------------------------------------- through fmpy (Python host)
+
+def test_fmpy_uses_the_hosts_interpreter_and_runs(vehicle):
+    assert ("ok", "Python: the host's interpreter") in vehicle.log  # no second libpython
+    vehicle.initialize()
+    vehicle.set(T_D=1.0)
+    for k in range(100):
+        vehicle.slave.doStep(k * 0.01, 0.01)
+    assert all(math.isfinite(x) for x in vehicle.get(*STATES)) and vehicle.get("delta")[0] > 0
+    assert vehicle.errors() == []
+
+
+def test_bad_parameter_is_fmi2_error_on_set_and_on_exit_initialization(vehicle):
+    vehicle.slave.setupExperiment(startTime=0.0)
+    vehicle.slave.enterInitializationMode()
+    with pytest.raises(FMICallException) as set_error:
+        vehicle.set(M=-1.0)
+    assert set_error.value.status == 3
+    assert any("parameter M = -1.0" in m for m in vehicle.errors()), vehicle.log
+    with pytest.raises(FMICallException) as exit_error:
+        vehicle.slave.exitInitializationMode()
+    assert exit_error.value.status == 3
+    assert any("initialization failed" in m for m in vehicle.errors()), vehicle.log
+
+
+def test_nan_torque_makes_do_step_fmi2_error_not_discard_and_keeps_state(vehicle):
+    vehicle.initialize()
+    vehicle.set(T_D=0.5)
+    for k in range(5):
+        vehicle.slave.doStep(k * 0.01, 0.01)
+    before = vehicle.get(*STATES)
+    vehicle.set(T_D=float("nan"))
+    with pytest.raises(FMICallException) as step_error:
+        vehicle.slave.doStep(0.05, 0.01)
+    assert step_error.value.status == 3
+    assert vehicle.get(*STATES) == before
+
+
+def test_do_step_before_initialization_is_an_error_not_a_crash(vehicle):
+    with pytest.raises(FMICallException) as step_error:
+        vehicle.slave.doStep(0.0, 0.01)
+    assert step_error.value.status == 3
+    assert any("fmi2DoStep refused" in m and "fmi2ExitInitializationMode" in m
+               for m in vehicle.errors()), vehicle.log
+    vehicle.initialize()  # the instance is still usable
+    vehicle.slave.doStep(0.0, 0.01)
+
+
+def test_after_fatal_only_free_instance_reaches_pythonfmu(vehicle):
+    vehicle.initialize()
+    with pytest.raises(FMICallException) as fatal:
+        vehicle.slave.getReal([999999])  # pythonfmu: a Python KeyError -> fmi2Fatal
+    assert fatal.value.status == 4
+    for call in (lambda: vehicle.slave.doStep(0.0, 0.01), lambda: vehicle.get("delta"),
+                 lambda: vehicle.slave.reset()):
+        with pytest.raises(FMICallException) as refused:
+            call()
+        assert refused.value.status == 3
+    assert any("failed fatally in fmi2GetReal" in m for m in vehicle.errors()), vehicle.log
+    # vehicle.close() -> fmi2FreeInstance: must not crash
+
+
+# ------------------------------------------------------------------ a native host
+
+def test_native_host_matches_fmpy_to_1e_12(host, vehicle_dir, vehicle):
+    md = read_model_description(str(vehicle_dir))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    outs = [v.valueReference for v in outputs_of(vehicle_dir)]
+    result = run_host(host, vehicle_dir, "--set", f"{vr['T_D']}=1", "--out", ",".join(map(str, outs)),
+                      "--step", "0.01", "--stop", "1")
+    got_vrs, native = host_run_csv(result)
+    assert got_vrs == outs and native.shape == (101, 1 + len(outs))
+    assert not re.search(r"^\[(error|fatal)\]", result.stderr, re.M), result.stderr
+
+    vehicle.slave.setupExperiment(startTime=0.0)
+    vehicle.slave.enterInitializationMode()
+    vehicle.set(T_D=1.0)
+    vehicle.slave.exitInitializationMode()
+    rows = [[0.0, *vehicle.slave.getReal(outs)]]
+    for k in range(100):
+        vehicle.slave.doStep(k * 0.01, 0.01)
+        rows.append([(k + 1) * 0.01, *vehicle.slave.getReal(outs)])
+    reference = np.array(rows)
+    assert np.abs(native - reference).max() <= 1e-12
+    assert native[-1, 1 + outs.index(vr["delta"])] > 0  # the torque did act
+
+
+def test_native_host_reads_a_spec_file(host, vehicle_dir, tmp_path):
+    vr = {v.name: v.valueReference for v in read_model_description(str(vehicle_dir)).modelVariables}
+    spec = tmp_path / "vehicle.spec"
+    spec.write_text(f"# Vehicle, 1 N m driver torque\n--set {vr['T_D']}=1\n--out {vr['delta']},{vr['y']}\n"
+                    "--step 0.01 --stop 0.1\n")
+    from_spec = host_run_csv(run_host(host, vehicle_dir, "--spec", str(spec)))
+    from_argv = host_run_csv(run_host(host, vehicle_dir, "--set", f"{vr['T_D']}=1", "--out",
+                                      f"{vr['delta']},{vr['y']}", "--stop", "0.1"))
+    assert from_spec[0] == from_argv[0] and np.array_equal(from_spec[1], from_argv[1])
+
+
+@pytest.mark.parametrize("variable, value, expected", [
+    ("TAKEOVER_FMU_LIBPYTHON", "/nonexistent/libpython3.11.so", "libpython not found: /nonexistent"),
+    ("TAKEOVER_FMU_PYTHONHOME", "/nonexistent", "Python standard library was not found"),
+    ("TAKEOVER_FMU_SITE_PACKAGES", "/nonexistent", "cannot be imported: numpy"),
+])
+def test_native_host_without_python_gets_null_and_a_message_naming_the_fix(host, vehicle_dir,
+                                                                            variable, value, expected):
+    result = run_host(host, vehicle_dir, "--out", "1", env={variable: value})
+    assert result.returncode == 2, (result.stdout, result.stderr)  # fmi2Instantiate returned NULL
+    assert "fmi2Instantiate failed" in result.stderr and expected in result.stderr, result.stderr
+    assert variable in result.stderr, result.stderr  # the message says which variable to set
