@@ -60,17 +60,42 @@ def tick_time(k: int, h_ns: int) -> float:
 
 
 # ---------------------------------------------------------------------------- one FMU
+_EXTRACTED: dict[tuple, str] = {}
+
+
+def extracted(fmu_path: Path) -> str:
+    """The FMU unpacked once per process (per file and content), removed at exit.
+
+    pythonfmu FMUs import their Python facade and the shared ``fmus`` package into the host's
+    interpreter, where a module stays cached: a second copy of the same FMU unpacked elsewhere
+    would find the first copy's modules (and fail to instantiate). So every Runner of a process
+    instantiates from the same unpacked folder."""
+    import atexit
+    import hashlib
+    from fmpy import extract
+
+    fmu_path = Path(fmu_path).resolve()
+    digest = hashlib.sha256(fmu_path.read_bytes()).hexdigest()[:16]
+    key = (str(fmu_path), digest)
+    folder = _EXTRACTED.get(key)
+    if folder is None or not Path(folder).is_dir():
+        if not _EXTRACTED:
+            atexit.register(lambda: [shutil.rmtree(d, ignore_errors=True) for d in _EXTRACTED.values()])
+        folder = extract(str(fmu_path), unzipdir=tempfile.mkdtemp(prefix=f"takeover-{fmu_path.stem}-"))
+        _EXTRACTED[key] = folder
+    return folder
+
+
 class Slave:
     """One loaded FMU instance and its pre-resolved value references."""
 
     def __init__(self, name: str, fmu_path: Path, md, workdir: Path):
-        from fmpy import extract
         from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, \
             fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, calloc, free
 
         self.name = name
         self.md = md
-        self.unzipdir = extract(str(fmu_path), unzipdir=str(workdir / name))
+        self.unzipdir = extracted(fmu_path)
         self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.unzipdir,
                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self.messages: deque[str] = deque(maxlen=20)
@@ -90,7 +115,10 @@ class Slave:
             pass
         self._callbacks = callbacks  # keep the C callbacks alive
         self._logger = logger
-        self.fmu.instantiate(callbacks=callbacks, loggingOn=False)
+        try:
+            self.fmu.instantiate(callbacks=callbacks, loggingOn=True)
+        except Exception as e:
+            raise CosimError(f"fmi2Instantiate failed{': ' + self.last_messages() if self.messages else ''}") from e
         self.c = self.fmu.component
         dll = self.fmu.dll
         self.doStep = dll.fmi2DoStep
@@ -110,7 +138,7 @@ class Slave:
         self.out_ptr = None  # pointer into signals, set by the Master
 
     def last_messages(self, n: int = 3) -> str:
-        msgs = [m for m in self.messages if m.strip()]
+        msgs = [m for m in self.messages if m.strip() and not m.startswith("[OK]")]
         return " | ".join(msgs[-n:])
 
     def check(self, status: int, what: str, t: float) -> Optional[Failure]:
