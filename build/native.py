@@ -65,6 +65,9 @@ def compile_front(out_dir: Path | str = DEFAULT_OUT, cc: str | None = None) -> P
         os.unlink(tmp)
         raise SystemExit(f"compiling the front library failed:\n{' '.join(cmd)}\n{result.stderr}")
     os.replace(tmp, target)
+    for stale in out_dir.glob("fmi2_front-*.so"):  # builds of older sources
+        if stale != target:
+            stale.unlink(missing_ok=True)
     return target
 
 
