@@ -91,3 +91,19 @@ def mock_dir(tmp_path_factory):
     folder = tmp_path_factory.mktemp("mock")
     mock_ssd(folder)
     return folder
+
+
+@pytest.fixture(scope="session")
+def runner(fmus_built):
+    """One Runner for the session: the FMUs are loaded once and reset between runs (a second
+    load of the player FMUs in one process is not possible, see docs/master.md)."""
+    from cosim.run import Runner
+    r = Runner()
+    yield r
+    r.close()
+
+
+def run_cli(*args, cwd=None, timeout=120):
+    """``python -m cosim ARGS`` in a child process; returns the CompletedProcess."""
+    return subprocess.run([sys.executable, "-m", "cosim", *map(str, args)], cwd=cwd or ROOT,
+                          capture_output=True, text=True, timeout=timeout)
