@@ -1,51 +1,130 @@
-"""Drivers: a driver is a set of maximal weights ``Q_D_max`` (and ``R_D``), known to both
-players (cooperative information, SPEC.md section 4), so a driver is a set of parameter
-overrides of the DriverPlayer *and* the AdasPlayer.
+"""The driver panel: synthetic drivers' maximal weights ``Q_D_max`` (diagonal) and ``R_D``.
 
-    load_driver("default") -> {"DriverPlayer.Q_D_psi": 20.0, "AdasPlayer.Q_D_psi": 20.0, ...}
+The paper's drivers' data are not public (SPEC.md section 8); the project ships a panel of
+10 synthetic drivers in ``cosim/data/drivers.csv`` (rationale and calibration:
+``docs/drivers.md``). One row per driver::
 
-Hook for the driver panel: a JSON file ``cosim/systems/takeover/drivers.json`` (if present)
-maps driver names to their weights, ``{"name": {"Q_D_y": 4.0, "Q_D_psi": 20.0, ...}}``
-(state names as in the FMUs; missing weights are 0, ``R_D`` defaults to 1). Other sources
-can be added to :data:`DRIVER_FILES`.
+    name, Q_D_beta, Q_D_psi_dot, Q_D_psi, Q_D_y, Q_D_delta, Q_D_delta_dot, R_D, note
+
+Usage::
+
+    panel = load_panel()                 # {name: Driver}
+    overrides = load_driver("d03")       # {"Q_D_beta": 0.0, ..., "R_D": 1.0}
+    Runner().run({**overrides, "strategy": 5})
+
+The overrides use bare parameter names: the system's ``weights.ssv`` is bound to both the
+AdasPlayer and the DriverPlayer (each player knows both cost functionals, SPEC section 4),
+and a bare name applies to every component that binds it
+(:func:`cosim.system.apply_overrides`), so one override sets both players.
 """
 from __future__ import annotations
 
-import json
+import csv
+import math
+import os
+import tempfile
 from pathlib import Path
+from typing import Optional, Sequence
 
-from fmus.common.vehicle_data import STATE_NAMES
+import attrs
 
-PLAYERS = ("DriverPlayer", "AdasPlayer")
-#: the default driver: the players' default Q_D_max (fmus/common/player.py, Q_D_DEFAULT)
-BUILTIN = {"default": {"Q_D_psi": 20.0, "Q_D_y": 4.0}}
-DRIVER_FILES = [Path(__file__).resolve().parent / "systems" / "takeover" / "drivers.json"]
-
-
-class DriverError(KeyError):
-    def __str__(self) -> str:
-        return str(self.args[0])
+STATES = ("beta", "psi_dot", "psi", "y", "delta", "delta_dot")
+WEIGHT_COLUMNS = tuple(f"Q_D_{s}" for s in STATES)
+COLUMNS = ("name",) + WEIGHT_COLUMNS + ("R_D", "note")
+DEFAULT_PANEL = Path(__file__).resolve().parent / "data" / "drivers.csv"
 
 
-def drivers() -> dict[str, dict[str, float]]:
-    """Every known driver: name -> weights (``Q_D_<state>``, ``R_D``)."""
-    out = dict(BUILTIN)
-    for f in DRIVER_FILES:
-        if f.is_file():
-            data = json.loads(f.read_text())
-            out.update(data.get("drivers", data) if isinstance(data, dict) else {})
-    return out
+class PanelError(ValueError):
+    """A problem with a driver panel file; the message is one line naming file and problem."""
 
 
-def load_driver(name: str) -> dict[str, float]:
-    """The parameter overrides (``component.name -> value``) of driver ``name``."""
-    known = drivers()
-    if name not in known:
-        raise DriverError(f"unknown driver {name!r}; known: {', '.join(sorted(known))}")
-    weights = {f"Q_D_{s}": 0.0 for s in STATE_NAMES}
-    weights["R_D"] = 1.0
-    for k, v in known[name].items():
-        if k not in weights:
-            raise DriverError(f"driver {name!r}: unknown weight {k!r} (use Q_D_<state> or R_D)")
-        weights[k] = float(v)
-    return {f"{p}.{k}": v for p in PLAYERS for k, v in weights.items()}
+@attrs.frozen
+class Driver:
+    name: str
+    Q: tuple  #: diagonal of Q_D_max, state order STATES
+    R: float = 1.0
+    note: str = ""
+
+    def overrides(self) -> dict[str, float]:
+        """Parameter overrides that put this driver in the system (both players)."""
+        out = {c: float(q) for c, q in zip(WEIGHT_COLUMNS, self.Q)}
+        out["R_D"] = float(self.R)
+        return out
+
+    def row(self) -> dict[str, str]:
+        out = {"name": self.name}
+        out.update({c: repr(float(q)) for c, q in zip(WEIGHT_COLUMNS, self.Q)})
+        out["R_D"] = repr(float(self.R))
+        out["note"] = self.note
+        return out
+
+
+def _number(path, line, col, text, positive=False) -> float:
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise PanelError(f"{path}:{line}: {col} = {text!r} is not a number") from None
+    if not math.isfinite(v) or v < 0 or (positive and v == 0):
+        raise PanelError(f"{path}:{line}: {col} = {text!r} must be finite and "
+                         f"{'> 0' if positive else '>= 0'}")
+    return v
+
+
+def load_panel(path: Optional[str | os.PathLike] = None) -> dict[str, Driver]:
+    """The drivers of a panel file (default: the shipped panel), by name, in file order."""
+    path = Path(path) if path is not None else DEFAULT_PANEL
+    try:
+        f = open(path, newline="")
+    except OSError as e:
+        raise PanelError(f"{path}: cannot read the driver panel ({e.strerror})") from None
+    with f:
+        reader = csv.DictReader(f)
+        missing = [c for c in COLUMNS[:-1] if c not in (reader.fieldnames or ())]
+        if missing:
+            raise PanelError(f"{path}: missing column(s) {', '.join(missing)} (expected {', '.join(COLUMNS)})")
+        panel: dict[str, Driver] = {}
+        for i, row in enumerate(reader, start=2):
+            name = (row.get("name") or "").strip()
+            if not name:
+                raise PanelError(f"{path}:{i}: empty driver name")
+            if name in panel:
+                raise PanelError(f"{path}:{i}: driver {name!r} appears twice")
+            Q = tuple(_number(path, i, c, row[c]) for c in WEIGHT_COLUMNS)
+            R = _number(path, i, "R_D", row["R_D"], positive=True)
+            panel[name] = Driver(name, Q, R, (row.get("note") or "").strip())
+    if not panel:
+        raise PanelError(f"{path}: the panel has no drivers")
+    return panel
+
+
+def load_driver(name: str, path: Optional[str | os.PathLike] = None) -> dict[str, float]:
+    """Parameter overrides (``Q_D_*``, ``R_D``; bare names, so both players get them)."""
+    panel = load_panel(path)
+    if name not in panel:
+        raise PanelError(f"unknown driver {name!r}; the panel has {', '.join(panel)}")
+    return panel[name].overrides()
+
+
+def write_panel(path, drivers: Sequence[Driver]) -> Path:
+    """Write drivers in the panel's format (atomically: temporary file, then ``os.replace``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=COLUMNS)
+            w.writeheader()
+            for d in drivers:
+                w.writerow(d.row())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return path
+
+
+__all__ = ["Driver", "PanelError", "load_panel", "load_driver", "write_panel", "STATES",
+           "WEIGHT_COLUMNS", "COLUMNS", "DEFAULT_PANEL"]
