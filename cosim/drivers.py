@@ -34,8 +34,20 @@ COLUMNS = ("name",) + WEIGHT_COLUMNS + ("R_D", "note")
 DEFAULT_PANEL = Path(__file__).resolve().parent / "data" / "drivers.csv"
 
 
-class PanelError(ValueError):
+class DriverError(KeyError):
+    """An unknown driver or a bad panel; the message is one line."""
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+class PanelError(DriverError, ValueError):
     """A problem with a driver panel file; the message is one line naming file and problem."""
+
+
+#: ``default``: the players' built-in driver (fmus/common/player.py ``Q_D_DEFAULT``), which is
+#: panel driver d03
+ALIASES = {"default": "d03"}
 
 
 @attrs.frozen
@@ -97,12 +109,24 @@ def load_panel(path: Optional[str | os.PathLike] = None) -> dict[str, Driver]:
     return panel
 
 
+def get_driver(name: str, path: Optional[str | os.PathLike] = None) -> Driver:
+    """The :class:`Driver` ``name`` of the panel (``default`` is an alias of d03)."""
+    panel = load_panel(path)
+    key = name if name in panel else ALIASES.get(name, name)
+    if key not in panel:
+        raise DriverError(f"unknown driver {name!r}; the panel ({path or DEFAULT_PANEL}) has "
+                          f"{', '.join(panel)} (and {', '.join(ALIASES)})")
+    return panel[key]
+
+
 def load_driver(name: str, path: Optional[str | os.PathLike] = None) -> dict[str, float]:
     """Parameter overrides (``Q_D_*``, ``R_D``; bare names, so both players get them)."""
-    panel = load_panel(path)
-    if name not in panel:
-        raise PanelError(f"unknown driver {name!r}; the panel has {', '.join(panel)}")
-    return panel[name].overrides()
+    return get_driver(name, path).overrides()
+
+
+def drivers(path: Optional[str | os.PathLike] = None) -> dict[str, dict[str, float]]:
+    """Every driver of the panel: name -> weights (``Q_D_<state>``, ``R_D``)."""
+    return {name: d.overrides() for name, d in load_panel(path).items()}
 
 
 def write_panel(path, drivers: Sequence[Driver]) -> Path:
@@ -126,5 +150,5 @@ def write_panel(path, drivers: Sequence[Driver]) -> Path:
     return path
 
 
-__all__ = ["Driver", "PanelError", "load_panel", "load_driver", "write_panel", "STATES",
+__all__ = ["Driver", "DriverError", "PanelError", "load_panel", "load_driver", "get_driver", "drivers", "write_panel", "STATES",
            "WEIGHT_COLUMNS", "COLUMNS", "DEFAULT_PANEL"]
