@@ -47,7 +47,6 @@ import math
 from typing import Callable, Optional, Sequence
 
 import numpy as np
-from scipy.integrate import solve_ivp
 from scipy.linalg import solve_continuous_are
 
 __all__ = [
@@ -145,40 +144,94 @@ def _sym(P):
     return 0.5 * (P + np.swapaxes(P, -1, -2))
 
 
+# DOP853's tableau (Hairer's coefficients, as shipped with scipy)
+from scipy.integrate._ivp import dop853_coefficients as _dop  # noqa: E402
+
+_S = _dop.N_STAGES
+_A_RK, _B_RK, _C_RK = _dop.A[:_S, :_S], _dop.B, _dop.C[:_S]
+_E3, _E5 = _dop.E3, _dop.E5
+
+
+def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol: float, max_steps: int = 100_000):
+    """Integrate ``y' = fun(t, y)`` from ``t0`` to ``t1`` with DOP853 (scipy's tableau and
+    step-size control), the error measured in the **max** norm over all components (scipy's
+    ``solve_ivp`` uses an RMS norm, which over a large batch would let single members drift):
+    every component meets ``rtol`` on its own, so a batch is as accurate as separate solves."""
+    y = np.array(y0, dtype=float)
+    span = t1 - t0
+    if span == 0:
+        return y
+    direction = 1.0 if span > 0 else -1.0
+    t = t0
+    f = fun(t, y)
+    scale = atol + np.abs(y) * rtol
+    d0, d1 = np.abs(y / scale).max(), np.abs(f / scale).max()
+    h = abs(span) * 1e-3 if d0 < 1e-5 or d1 < 1e-5 else min(abs(span), 0.01 * d0 / d1)
+    K = np.empty((_S + 1, y.size))
+    for _ in range(max_steps):
+        h = min(h, abs(t1 - t))
+        hs = h * direction
+        K[0] = f
+        for i in range(1, _S):
+            K[i] = fun(t + _C_RK[i] * hs, y + hs * (_A_RK[i, :i] @ K[:i]))
+        y_new = y + hs * (_B_RK @ K[:_S])
+        f_new = fun(t + hs, y_new)
+        K[_S] = f_new
+        scale = atol + np.maximum(np.abs(y), np.abs(y_new)) * rtol
+        e5 = (_E5 @ K) / scale
+        e3 = (_E3 @ K) / scale
+        denom = np.sqrt(e5 * e5 + 0.01 * e3 * e3)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            err = h * np.nanmax(np.where(denom > 0, e5 * e5 / denom, 0.0))
+        if not np.isfinite(err):
+            raise GameSolverError("the coupled Riccati integration diverged (non-finite values): "
+                                  "the solution escapes to infinity within the horizon?")
+        if err <= 1.0:
+            t = t + hs
+            y, f = y_new, f_new
+            if (t1 - t) * direction <= 0 or abs(t1 - t) <= 4 * np.spacing(max(abs(t), abs(t1))):
+                return y
+            h *= min(10.0, 0.9 * err ** (-1 / 8)) if err > 0 else 10.0
+        else:
+            h *= max(0.2, 0.9 * err ** (-1 / 8))
+            if h < 1e-14 * abs(span):
+                raise GameSolverError("the coupled Riccati integration failed: step size too small")
+    raise GameSolverError(f"the coupled Riccati integration needed more than {max_steps} steps")
+
+
+def _packing(n: int):
+    iu = np.triu_indices(n)
+    full = np.zeros((n, n), dtype=int)
+    full[iu] = np.arange(len(iu[0]))
+    full[iu[1], iu[0]] = np.arange(len(iu[0]))
+    return iu, full
+
+
 def _integrate(A, F_A, F_D, q_of, P_A0, P_D0, span, w_A, w_D, rtol, atol, breaks=()):
     """Integrate the batched coupled equations in backward time over ``span`` (segments
     between ``breaks``, restarting the integrator at each); ``q_of(tau) -> (Q_A, Q_D, scale)``
-    (``scale``: time-warp factor per member or 1)."""
+    (``scale``: time-warp factor per member or 1). The symmetric unknowns are packed (upper
+    triangles) and integrated with :func:`dop853`."""
     N = P_A0.shape[0]
     n = A.shape[0]
-    size = N * n * n
+    iu, full = _packing(n)
+    n_packed = len(iu[0])
 
     def fun(tau, y):
-        P = y.reshape(2, N, n, n)
+        P = y.reshape(2, N, n_packed)[:, :, full]
         Q_A, Q_D, scale = q_of(tau)
         dA, dD = riccati_rhs(P[0], P[1], A, F_A, F_D, Q_A, Q_D, w_A, w_D)
-        d = np.stack((dA, dD))
+        d = np.stack((dA[:, iu[0], iu[1]], dD[:, iu[0], iu[1]]))
         if not np.isscalar(scale):
-            d = d * scale[None, :, None, None]
+            d = d * scale[None, :, None]
         return d.reshape(-1)
 
-    y = np.concatenate((P_A0.reshape(-1), P_D0.reshape(-1)))
+    y = np.concatenate((P_A0[:, iu[0], iu[1]].reshape(-1), P_D0[:, iu[0], iu[1]].reshape(-1)))
     knots = [span[0], *[b for b in breaks if span[0] < b < span[1]], span[1]]
     for a, b in zip(knots[:-1], knots[1:]):
-        sol = solve_ivp(fun, (a, b), y, method="DOP853", rtol=rtol, atol=atol)
-        if not sol.success or not np.all(np.isfinite(sol.y[:, -1])):
-            raise GameSolverError(f"the coupled Riccati integration failed: {sol.message} "
-                                  "(the solution escapes to infinity within the horizon?)")
-        y = sol.y[:, -1]
-    P = y.reshape(2, N, n, n)
-    return _sym(P[0]), _sym(P[1])
-
-
-def _batch_rtol(rtol: float, n_components: int) -> float:
-    # solve_ivp controls the RMS of the scaled error over all components; a batch of many
-    # members would let single components drift by sqrt(n); tighten to compensate (DOP853's
-    # floor is 100 eps).
-    return max(rtol / math.sqrt(max(1, n_components // 72)), 100 * np.finfo(float).eps)
+        y = dop853(fun, a, b, y, rtol, atol)
+    P = y.reshape(2, N, n_packed)[:, :, full]
+    return P[0], P[1]
 
 
 # ------------------------------------------------------------------------ finite horizon
@@ -239,7 +292,7 @@ def solve_finite_batch(A, B_A, B_D, Q_A, Q_D, R_A, R_D, T, S_A=None, S_D=None, *
     wn_A, wn_D = w_A * c_A, w_D * c_D
     atol = rtol * 1e-3  # the normalised P~ are O(T) at most
     P_A, P_D = _integrate(A, F_A, F_D, lambda tau: (Qn_A, Qn_D, 1.0), Sn_A.copy(), Sn_D.copy(),
-                          (0.0, float(T)), wn_A, wn_D, _batch_rtol(rtol, N * 2 * n * n), atol)
+                          (0.0, float(T)), wn_A, wn_D, rtol, atol)
     return P_A * c_A[:, None, None], P_D * c_D[:, None, None]
 
 
@@ -309,7 +362,7 @@ def _solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha
     P_A0 = (1.0 - a_end)[:, None, None] * SA
     P_D0 = a_end[:, None, None] * SD
     P_A, P_D = _integrate(A, F_A * c_A, F_D * c_D, q_of, P_A0, P_D0, (0.0, float(m)), 1.0, 1.0,
-                          _batch_rtol(rtol, N * 2 * n * n), rtol * 1e-3, breaks=range(1, m))
+                          rtol, rtol * 1e-3, breaks=range(1, m))
     return P_A * c_A, P_D * c_D
 
 
@@ -360,10 +413,14 @@ def _initial_guess(A, B_A, B_D, F_A, F_D, G_A, G_D, Q_A, Q_D, R_A, R_D):
         P_A = np.zeros_like(A)
         P_D = np.zeros_like(A)
         for _ in range(40):
+            old = P_A, P_D
             if np.any(Q_A):
                 P_A = solve_continuous_are(A - F_D @ P_D, B_A, Q_A, R_A)
             if np.any(Q_D):
                 P_D = solve_continuous_are(A - F_A @ P_A, B_D, Q_D, R_D)
+            change = max(np.abs(P_A - old[0]).max(), np.abs(P_D - old[1]).max())
+            if change <= 1e-6 * max(np.abs(P_A).max(), np.abs(P_D).max(), 1e-300):
+                break  # close enough for Newton
         guesses.append((P_A, P_D))
     except (np.linalg.LinAlgError, ValueError):
         pass
@@ -501,18 +558,20 @@ class Game:
                                       w_A=1.0 - a, w_D=a)
         return ((self.G_A @ P_A).reshape(len(a), -1), (self.G_D @ P_D).reshape(len(a), -1))
 
-    def normalised_infinite(self, alphas, initial=None):
-        """``(g_A, g_D)`` of the coupled AREs for many alphas (continuation between them)."""
-        gA, gD = [], []
+    def normalised_infinite(self, alphas, known: Optional[dict] = None):
+        """``(g_A, g_D)`` of the coupled AREs for many alphas (Newton continuation from the
+        nearest alpha already solved; ``known``: alpha -> (P~_A, P~_D), updated)."""
+        known = {} if known is None else known
         order = np.argsort(alphas)
         out_A = [None] * len(alphas)
         out_D = [None] * len(alphas)
-        P = initial
         for idx in order:
             a = float(alphas[idx])
+            P = known[min(known, key=lambda b: abs(b - a))] if known else None
             # normalised game: Q_i_max with F_i scaled by the authority
             F_A, F_D = (1 - a) * self.F_A, a * self.F_D
             P = _solve_infinite_normalised(self, F_A, F_D, P)
+            known[a] = P
             out_A[idx] = (self.G_A @ P[0]).ravel()
             out_D[idx] = (self.G_D @ P[1]).ravel()
         return np.array(out_A), np.array(out_D)
@@ -623,12 +682,19 @@ class _Piecewise:
         del self._f, self._err
 
     def _fit(self, a, b):
+        """Fit one piece; ``(coeffs, error)`` or ``(None, error)`` when it must be split.
+
+        A level is refined (m -> 3m) only when the measured errors predict success at the
+        next level (geometric convergence ``err(3m) ~ err(m) (err(m) / err(m/3))^3``, or
+        ``err(9) < 1e-3`` at the first level); otherwise the piece is split at once, so an
+        unresolvable piece costs 27 solves, not the whole ladder.
+        """
         to_x = lambda x: a + (b - a) * 0.5 * (x + 1.0)
         m = self._m0
         xs = _cheb_points(m)
         vals = self._f(to_x(xs))
         self.n_solves += m
-        e = math.inf
+        previous = None
         while True:
             c = _cheb_coeffs(vals)
             fine = _cheb_points(3 * m)
@@ -639,12 +705,19 @@ class _Piecewise:
             e = float(np.max(self._err(_cheb_eval(c, fine[new]), check_vals)))
             if e < self._tol:
                 return c, e
+            if 3 * m > self._m_max:
+                return None, e
+            if previous is None:
+                promising = e < 1e-3
+            else:
+                promising = e * min(1.0, e / previous) ** 3 < 0.1 * self._tol
+            if not promising:
+                return None, e
+            previous = e
             all_vals = np.empty((3 * m,) + vals.shape[1:])
             all_vals[1::3] = vals
             all_vals[new] = check_vals
             vals, m = all_vals, 3 * m
-            if m > self._m_max:
-                return None, e
 
     def __call__(self, x: float) -> np.ndarray:
         i = bisect.bisect_right(self._inner, x)
@@ -688,13 +761,13 @@ class GainMap:
         self._shape_D = (game.n,) if game.single_input else (game.B_D.shape[1], game.n)
         d_A = int(np.prod(self._shape_A))
         self._d_A = d_A
-        state = {"P": None}
+        known: dict = {}
 
         def f(alphas):
             if mode == "finite":
                 gA, gD = game.normalised_finite(alphas)
             else:
-                gA, gD = game.normalised_infinite(alphas)
+                gA, gD = game.normalised_infinite(alphas, known)
             return np.hstack((gA, gD))
 
         self._interp = _Piecewise(f, 0.0, 1.0, _normwise_error(d_A), tol)
@@ -744,7 +817,7 @@ class ScheduleGainMap:
     """
 
     def __init__(self, game: Game, schedule: Callable, breakpoints: Sequence[float],
-                 tol: float = 1e-10, floor: float = 1e-3, frozen: Optional[GainMap] = None):
+                 tol: float = 1e-9, floor: float = 1e-2, frozen: Optional[GainMap] = None):
         if not breakpoints:
             raise ValueError("a scheduled horizon needs the schedule's breakpoints (e.g. t_S, t_E)")
         self.game, self.tol = game, tol

@@ -156,7 +156,7 @@ class PlayerCore:
                                      "transition's schedule alpha(t)", kind="argument")
             self.schedule = schedule
             frozen = GainMap(self.game, "finite", tol)  # the constant ends before/after
-            self.schedule_map = ScheduleGainMap(self.game, schedule, breakpoints, tol=min(tol, 1e-10),
+            self.schedule_map = ScheduleGainMap(self.game, schedule, breakpoints, tol=tol,
                                                 frozen=frozen)
         else:
             self.gain_map = GainMap(self.game, "finite" if self.mode == "receding" else "infinite", tol)
