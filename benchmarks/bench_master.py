@@ -1,0 +1,149 @@
+"""Benchmark of the master: the 10 s double lane change, five FMUs, 10 ms.
+
+    .venv/bin/python benchmarks/bench_master.py [--repeat 7]
+
+Prints: the median wall time of a whole run in the default (Gauss-Seidel) ordering, with and
+without initialization (the players tabulate their gains when initialization ends); per-step
+latency p50/p99; libcosim (child process, its fixed-step Jacobi algorithm) against our Jacobi
+ordering; the in-process Algorithm 1 (plain numpy, same cores, no FMI); and how a step
+splits between the calls into the FMUs and the master's own bookkeeping (routing values,
+recording, checks), the latter measured by running the same loop with the FMU calls
+replaced by no-op stubs.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from cosim import reference  # noqa: E402
+from cosim.master import GaussSeidel, Jacobi  # noqa: E402
+from cosim.recorder import Recorder  # noqa: E402
+from cosim.run import Runner  # noqa: E402
+
+DLC = {"Track.maneuver": 1, "strategy": 5}
+
+
+def stepping_wall(runner, ordering, overrides=DLC):
+    """(whole run wall, stepping-only wall) of one run."""
+    res = runner.run(overrides, ordering=ordering, timed=True)
+    assert res.ok, res.failure
+    return res.wall, float(np.sum(res.step_times)), res.step_times
+
+
+def bookkeeping_per_step(runner, n=1000):
+    """The master's own time per step: the GS loop with every FMU call replaced by a stub."""
+    m = runner.master
+    runner.run(DLC, stop_time=0.05)  # initialized FMUs, realistic buffers
+    saved = [(s.doStep, s.getReal, s.setReal) for s in m.slaves]
+    stub = lambda *a: 0  # noqa: E731
+    try:
+        for s in m.slaves:
+            s.doStep = s.getReal = s.setReal = stub
+        rec = Recorder(m.columns, n + 1, m.h_ns)
+        best = float("inf")
+        for _ in range(5):
+            t0 = time.perf_counter()
+            GaussSeidel(m).run(n, 0, rec.observe, None)
+            best = min(best, time.perf_counter() - t0)
+        # the stubs' own call overhead (a Python call each) is not the master's: subtract it
+        calls = sum(2 + (1 if s.n_in else 0) for s in m.slaves)
+        t0 = time.perf_counter()
+        for _ in range(n * calls):
+            stub(0, 0, 0, 0)
+        stub_cost = time.perf_counter() - t0
+    finally:
+        for s, (d, g, st) in zip(m.slaves, saved):
+            s.doStep, s.getReal, s.setReal = d, g, st
+    return best / n, max(best - stub_cost, 0.0) / n
+
+
+def libcosim_wall(n_steps=1000):
+    """(load wall, run wall) of libcosim stepping build/out/takeover.ssp, in a child process."""
+    try:
+        import libcosimpy  # noqa: F401
+    except ImportError:
+        return None
+    subprocess.run([sys.executable, str(ROOT / "build" / "pack_ssp.py")], check=True, stdout=subprocess.DEVNULL)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "lc.npz"
+        subprocess.run([sys.executable, str(ROOT / "tests" / "cosim" / "libcosim_child.py"),
+                        str(ROOT / "build" / "out" / "takeover.ssp"), str(n_steps), str(out)],
+                       check=True, capture_output=True, timeout=600)
+        data = np.load(out)
+        return float(data["_load"]), float(data["_run"])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeat", type=int, default=7)
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    runner = Runner()
+    print(f"load (unpack + instantiate 5 FMUs): {time.perf_counter() - t0:.3f} s")
+    n = 1000
+
+    whole, stepping, steps = [], [], []
+    for _ in range(args.repeat):
+        w, s, st = stepping_wall(runner, "gauss-seidel")
+        whole.append(w), stepping.append(s), steps.append(st)
+    st = np.concatenate(steps) * 1e6
+    print("\n10 s DLC (adaptive), 5 FMUs, 1000 steps, default ordering (Gauss-Seidel, Algorithm 1):")
+    print(f"  whole run median          {statistics.median(whole):.4f} s  (incl. initialization of the FMUs)")
+    print(f"  stepping only, median     {statistics.median(stepping):.4f} s  "
+          f"({10.0 / statistics.median(stepping):.0f}x real time)   target <= 0.1 s")
+    print(f"  per step                  p50 {np.percentile(st, 50):.1f} us   p99 {np.percentile(st, 99):.1f} us"
+          f"   max {st.max():.0f} us   target p99 < 1000 us")
+
+    jw, js = [], []
+    for _ in range(max(3, args.repeat // 2)):
+        w, s, _ = stepping_wall(runner, "jacobi")
+        jw.append(w), js.append(s)
+    lc = libcosim_wall(n)
+    print("\nJacobi ordering vs libcosim (same .ssp, same 10 s):")
+    print(f"  ours (Jacobi)             {statistics.median(js):.4f} s stepping "
+          f"({statistics.median(js) / n * 1e6:.0f} us/step), {statistics.median(jw):.4f} s whole")
+    if lc is None:
+        print("  libcosim                  not installed (pip install libcosimpy)")
+    else:
+        load, run = lc
+        print(f"  libcosim                  {run:.4f} s stepping ({run / n * 1e6:.0f} us/step), {load:.3f} s load"
+              f" (its first step initializes)")
+        print(f"  ratio ours/libcosim       {statistics.median(js) / run:.3f}   target <= 0.5")
+
+    values = reference.component_values(runner.system, DLC)
+    t0 = time.perf_counter()
+    algo = reference.Algorithm1(values)
+    build = time.perf_counter() - t0
+    ref_walls = []
+    for _ in range(args.repeat):
+        t0 = time.perf_counter()
+        algo.simulate(n, 0.01)
+        ref_walls.append(time.perf_counter() - t0)
+    ref = statistics.median(ref_walls)
+    print("\nIn-process Algorithm 1 (plain numpy, the same cores, no FMI):")
+    print(f"  stepping median           {ref:.4f} s ({ref / n * 1e6:.0f} us/step); building the cores {build:.3f} s")
+    print(f"  ratio co-simulation/in-process  {statistics.median(stepping) / ref:.2f}")
+
+    total, own = bookkeeping_per_step(runner, n)
+    per_step = np.median(st)
+    print("\nPer-step split (default ordering):")
+    print(f"  whole step (p50)          {per_step:.1f} us")
+    print(f"  master's own bookkeeping  {own * 1e6:.1f} us  (routing, recording, finiteness check, loop)"
+          f"   target <= 20 us")
+    print(f"  calls into the FMUs       {per_step - own * 1e6:.1f} us")
+    runner.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
