@@ -119,7 +119,7 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--maneuver", choices=["LC", "DLC", "table", "lc", "dlc"], help="sets Track.maneuver")
     p.add_argument("--strategy", help="transition strategy (name or index), set on every component "
                                       "binding 'strategy' (the Arbiter and both players)")
-    p.add_argument("--driver", default="default", help="driver weights (cosim/drivers.py; default: default)")
+    p.add_argument("--driver", default="default", help="driver weights (cosim/drivers.py; default: default; none: the .ssd's weights)")
     p.add_argument("--set", action="append", metavar="COMPONENT.NAME=VALUE", default=[],
                    help="override a parameter (repeatable); a bare NAME=VALUE sets it on every "
                         "component that binds it")
@@ -139,7 +139,8 @@ def cmd_run(args) -> int:
     from .run import Runner
 
     overrides: dict = {}
-    overrides.update(load_driver(args.driver))
+    if args.driver != "none":  # none: keep the weights written in the system description
+        overrides.update(load_driver(args.driver))
     if args.maneuver:
         overrides["Track.maneuver"] = MANEUVERS[args.maneuver.lower()]
     if args.strategy is not None:

@@ -143,6 +143,8 @@ class Slave:
 
     def check(self, status: int, what: str, t: float) -> Optional[Failure]:
         if status > 1:
+            if status == 4:  # fmi2Fatal: the instance is gone, no further call is allowed
+                self.fatal = True
             why = f"{what} returned {STATUS[status] if status < 6 else status}"
             msgs = self.last_messages()
             return Failure(self.name, t, why + (f": {msgs}" if msgs else ""))
@@ -178,6 +180,8 @@ class Slave:
         return self.check(st if isinstance(st, int) else 0, what, t)
 
     def close(self) -> None:
+        if getattr(self, "fatal", False):
+            return  # after fmi2Fatal not even fmi2FreeInstance is safe (pythonfmu destroyed it)
         try:
             self.fmu.terminate()
         except Exception:
@@ -438,6 +442,8 @@ class Master:
 
     def reset(self) -> Optional[Failure]:
         for s in self.slaves:
+            if getattr(s, "fatal", False):
+                return Failure(s.name, self.t0, "cannot be reset: it returned fmi2Fatal in the previous run")
             f = s.call("fmi2Reset", s.fmu.fmi2Reset, self.t0, s.c)
             if f:
                 return f
