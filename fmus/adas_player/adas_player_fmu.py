@@ -3,12 +3,17 @@
 :class:`fmus.common.player_fmu.PlayerSlave`)."""
 from __future__ import annotations
 
-from fmus.common.player_fmu import PlayerSlave
+from fmus.common import player_fmu
 
 
-class AdasPlayer(PlayerSlave):
+class AdasPlayer(player_fmu.PlayerSlave):
     """The ADAS player of the takeover game (SPEC.md sections 4 and 9)."""
 
     description = ("ADAS player of the two-player LQ takeover game: feedback Nash torque "
                    "T_A = -K_A(alpha) (x - x_ref), re-solved for the current authority alpha.")
     ROLE, OUTPUT, WHO = "A", "T_A", "ADAS"
+
+    def __init__(self, **kwargs):
+        # A function of this module keeps a reference to its globals (pythonfmu 0.7 releases
+        # one per fmi2Instantiate; PlayerSlave.__init__ gives one back: see player_fmu).
+        super().__init__(**kwargs)
