@@ -108,11 +108,9 @@ class Slave:
         callbacks.logger = fmi2CallbackLoggerTYPE(logger)
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
-            addLoggerProxy(byref(callbacks))
-        except Exception:  # pragma: no cover - fmpy without its logger proxy
-            pass
+        # No fmpy.logging.addLoggerProxy here: it keeps ONE global target, so every FMU's
+        # messages would reach the last-registered logger. Our FMUs' front library formats
+        # each message itself, so the plain ctypes logger gets the full text.
         self._callbacks = callbacks  # keep the C callbacks alive
         self._logger = logger
         try:
