@@ -83,7 +83,7 @@ def ramp(profile: int, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     if profile == LINEAR:
         s, ds, dds = u, np.ones_like(u), np.zeros_like(u)
     elif profile == QUINTIC:
-        s = u**3 * (10.0 - 15.0 * u + 6.0 * u * u)
+        s = u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)  # not u**3: numpy's power is not C's pow
         ds = 30.0 * u * u * (1.0 - u) ** 2
         dds = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
     else:
@@ -297,10 +297,34 @@ class Reference:
 
     def at(self, t):
         """``(y_ref [m], psi_ref [rad], psi_dot_ref [rad/s])`` at ``t`` (a float or an array)."""
+        if self.transitions and isinstance(t, float):
+            return self._at_float(t)
         scalar = np.ndim(t) == 0
         y, yd, ydd = self.lateral(np.atleast_1d(np.asarray(t, dtype=float)))
         out = (y, yd / self.v, ydd / self.v)
         if scalar:
             return tuple(float(a[0]) for a in out)
         return out
+
+    def _at_float(self, t: float) -> tuple[float, float, float]:
+        """:meth:`at` for one instant, in plain floats (the FMU's per-step path: some 30
+        times cheaper than the array path, with the same operations, so the same bits)."""
+        y = yd = ydd = 0.0
+        linear = self.profile == LINEAR
+        for tr in self.transitions:
+            tau = (t - tr.t0) / tr.duration
+            u = 0.0 if tau < 0.0 else 1.0 if tau > 1.0 else tau
+            inside = 0.0 <= tau < 1.0
+            if linear:
+                s, ds, dds = u, 1.0, 0.0
+            else:
+                w = 1.0 - u
+                s = u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)
+                ds = 30.0 * u * u * (w * w)
+                dds = 60.0 * u * w * (1.0 - 2.0 * u)
+            y = y + tr.dy * s
+            if inside:
+                yd = yd + tr.dy * ds / tr.duration
+                ydd = ydd + tr.dy * dds / tr.duration**2
+        return y, yd / self.v, ydd / self.v
 
