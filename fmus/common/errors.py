@@ -15,3 +15,8 @@ class ParameterError(ValueError):
         self.reason = reason
         self.kind = kind
         super().__init__(f"{kind} {name} = {value!r} is invalid: {reason}")
+
+    def __reduce__(self):
+        # copy and pickle rebuild an exception from ``args`` (the message alone), which this
+        # __init__ does not take; an FMU state holds refused parameters (Slave.rejected)
+        return (type(self), (self.name, self.value, self.reason, self.kind))

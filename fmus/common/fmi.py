@@ -14,13 +14,18 @@ that all five FMUs share lives here, once:
   was, and the call reports failure (``do_step`` returns False; the project's native
   front library turns a call that logged an error into ``fmi2Error``);
 * the FMU state: ``fmi2GetFMUstate``/``fmi2SetFMUstate`` capture the whole instance
-  (the core included), and serialise to bytes with pickle.
+  (the core, clocks, caches and refused parameters included: everything in the instance's
+  ``__dict__`` but FMI plumbing and the instance's identity, see :data:`_NOT_STATE`), and
+  serialise to bytes with pickle (see :meth:`Slave._fmu_state_to_bytes`).
 """
 from __future__ import annotations
 
 import copy
+import io
 import math
 import pickle
+import sys
+import types
 import traceback
 from typing import Any, Callable, Iterable, Optional
 from xml.etree.ElementTree import Element, SubElement
@@ -34,8 +39,18 @@ from .units import unit_definitions_xml
 
 Check = Callable[[str, Any], None]
 
-#: Attributes of an instance that are FMI plumbing, not model state.
-_NOT_STATE = frozenset({"vars", "log_queue", "_meta"})
+#: Attributes of an instance that are not model state: FMI plumbing (the variables and
+#: their getter/setter closures, the log queue, the declarations) and the identity of the
+#: instance and of the FMU (its name and resources folder, pythonfmu's descriptive fields).
+#: A state set into another instance (a deserialised state in a fresh instance) keeps the
+#: receiving instance's name and resources.
+_NOT_STATE = frozenset({"vars", "log_queue", "_meta", "instance_name", "resources", "visible",
+                        "guid", "author", "license", "version", "copyright", "modelName",
+                        "description", "default_experiment"})
+#: the key under which a state names the FMU class it belongs to (checked on set)
+_STATE_OWNER = "__fmu_state_of__"
+#: version of the state layout (bump when a facade's attributes change incompatibly)
+STATE_FORMAT = 1
 
 
 class _Meta:
@@ -61,6 +76,40 @@ def check_range(lo: Optional[float] = None, hi: Optional[float] = None, *,
     return check
 
 
+def _unavailable(qualname: str):
+    def unavailable(*args, **kwargs):
+        raise RuntimeError(f"{qualname} (a local function) was not serialised with the FMU state; "
+                           "it is only used while a core is built")
+    unavailable.__qualname__ = unavailable.__name__ = f"unavailable<{qualname}>"
+    return unavailable
+
+
+class _StatePickler(pickle.Pickler):
+    """pickle, except that a function pickle cannot name (a lambda or a local function,
+    e.g. the transition schedule a scheduled-horizon player's gain map was built from) is
+    replaced by a stub that raises when called. Such closures serve the construction of a
+    core (which the state holds already built), not its stepping."""
+
+    def reducer_override(self, obj):
+        if isinstance(obj, types.FunctionType):
+            module = sys.modules.get(getattr(obj, "__module__", None) or "")
+            target = module
+            for part in obj.__qualname__.split("."):
+                target = getattr(target, part, None)
+            if target is not obj:
+                return _unavailable, (obj.__qualname__,)
+        return NotImplemented
+
+
+#: One strong reference to the facade module's globals per instance created. pythonfmu 0.7's
+#: ``findClass`` (PySlaveInstance.cpp) ``Py_DECREF``s the *borrowed* dict of the slave
+#: module at every instantiation (fmi2Instantiate, fmi2Reset): without giving the reference
+#: back, the dict is freed once the module's functions no longer hold it up, and a later
+#: instance of the same FMU in the process fails or crashes (canBeInstantiatedOnlyOncePerProcess
+#: is false). The facade's methods are the cushion for the release before the first instance.
+_PINNED_GLOBALS: list = []
+
+
 class Slave(Fmi2Slave):
     """Base class of the project's facades. Subclasses implement :meth:`make_core` and
     :meth:`step` and declare their variables in ``__init__``."""
@@ -71,6 +120,9 @@ class Slave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        module = sys.modules.get(type(self).__module__)
+        if module is not None:
+            _PINNED_GLOBALS.append(vars(module))
         self._meta: dict[str, _Meta] = {}
         self.core = None
         self.failed: Optional[str] = None  # why initialization failed, if it did
@@ -194,11 +246,29 @@ class Slave(Fmi2Slave):
             var.setter(value)
 
     # ------------------------------------------------------------------ FMU state
+    # pythonfmu calls these from fmi2GetFMUstate / fmi2SetFMUstate / fmi2(De)SerializeFMUstate.
+    # An exception here would be fmi2Fatal (the instance destroyed): expected failures are
+    # logged as errors instead (the front returns fmi2Error) and the instance is unchanged.
+    def _state_owner(self) -> tuple:
+        return (type(self).__name__, STATE_FORMAT)
+
     def _snapshot(self) -> dict:
-        return {k: copy.deepcopy(v) for k, v in self.__dict__.items() if k not in _NOT_STATE}
+        # one deepcopy of the whole dict: references shared between attributes stay shared
+        state = copy.deepcopy({k: v for k, v in self.__dict__.items() if k not in _NOT_STATE})
+        state[_STATE_OWNER] = self._state_owner()
+        return state
 
     def _restore(self, state: dict) -> None:
-        self.__dict__.update(copy.deepcopy(state))
+        if not isinstance(state, dict) or state.get(_STATE_OWNER) != self._state_owner():
+            owner = state.get(_STATE_OWNER) if isinstance(state, dict) else type(state).__name__
+            self._error(f"fmi2SetFMUstate refused: the state belongs to {owner!r}, not to "
+                        f"{self._state_owner()!r}; the instance is unchanged")
+            return
+        new = copy.deepcopy(state)  # the same state may be set again later
+        del new[_STATE_OWNER]
+        for k in [k for k in self.__dict__ if k not in _NOT_STATE and k not in new]:
+            delattr(self, k)  # created after the state was taken
+        self.__dict__.update(new)
 
     def _get_fmu_state(self) -> dict:
         return self._snapshot()
@@ -208,11 +278,17 @@ class Slave(Fmi2Slave):
 
     @staticmethod
     def _fmu_state_to_bytes(state: dict) -> bytes:
-        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+        buffer = io.BytesIO()
+        _StatePickler(buffer, protocol=pickle.HIGHEST_PROTOCOL).dump(state)
+        return buffer.getvalue()
 
     @staticmethod
     def _fmu_state_from_bytes(state: bytes) -> dict:
-        return pickle.loads(state)
+        try:
+            return pickle.loads(state)
+        except Exception as e:  # not ours, truncated, or from another build of the FMU
+            # a state that _set_fmu_state refuses with a message (no fmi2Fatal)
+            return {_STATE_OWNER: f"undecodable bytes ({type(e).__name__}: {e})"}
 
     # ------------------------------------------------------------ model description
     def to_xml(self, model_options: dict = dict()) -> Element:
