@@ -1,14 +1,21 @@
 /* host.c - a minimal native (non-Python) FMI 2.0 co-simulation host for the tests.
  *
- *   host FMU_DIR [--set VR=VALUE]... [--out VR[,VR...]]... [--step H] [--stop T]
- *                [--bench N] [--spec FILE]
+ *   host FMU_DIR [--set VR=VALUE]... [--set-int VR=VALUE]... [--out VR[,VR...]]...
+ *                [--input FILE] [--step H] [--stop T] [--rollback K] [--bench N] [--spec FILE]
  *
  * FMU_DIR is an extracted FMU. The host reads modelIdentifier and guid from its
  * modelDescription.xml, dlopens binaries/linux64/<modelIdentifier>.so, instantiates it with a
  * logger that prints to stderr, sets the Real values of --set in initialization mode, steps
  * from 0 to --stop at --step, and prints the Real values of --out as CSV on stdout (one row
  * after initialization, one after every step). --spec FILE reads more of the same options
- * from a file (whitespace-separated, '#' starts a comment). --bench N times N fmi2GetReal
+ * from a file (whitespace-separated, '#' starts a comment). --set-int sets an Integer in
+ * initialization mode. --input FILE is a CSV whose header is "time,VR,VR,..." and whose row k
+ * holds the Real inputs at tick k (one row per printed row): at every tick the host sets
+ * row k's inputs, reads the outputs (so outputs with direct feedthrough see them), then
+ * steps from t_k. --rollback K takes the FMU state at tick K (fmi2GetFMUstate, then
+ * fmi2SerializeFMUstate into a buffer and fmi2FreeFMUstate), runs on to --stop, then
+ * restores it (fmi2DeSerializeFMUstate, fmi2SetFMUstate) and runs ticks K.. again, printing
+ * a line "rollback" and the rows again. --bench N times N fmi2GetReal
  * calls of the outputs and N fmi2DoStep calls afterwards and prints microseconds per call to
  * stderr. Exit status: 0 ok, 1 usage or loading, 2 fmi2Instantiate returned NULL, 3 a call
  * failed.
@@ -25,11 +32,14 @@
 
 #define MAX_VARS 256
 
-static unsigned set_vr[MAX_VARS], out_vr[MAX_VARS];
+static unsigned set_vr[MAX_VARS], out_vr[MAX_VARS], int_vr[MAX_VARS], in_vr[MAX_VARS];
 static double set_value[MAX_VARS];
-static size_t n_set = 0, n_out = 0;
+static int int_value[MAX_VARS];
+static size_t n_set = 0, n_out = 0, n_int = 0, n_in = 0;
 static double step = 0.01, stop = 1.0;
-static long bench = 0;
+static long bench = 0, rollback = -1;
+static double *in_rows = NULL; /* n_rows x n_in */
+static long n_rows = 0;
 
 static const char *STATUS[] = {"ok", "warning", "discard", "error", "fatal", "pending"};
 
@@ -76,6 +86,34 @@ static int xml_attribute(const char *xml, const char *after, const char *attr, c
 }
 
 static int option(const char *key, const char *value);
+static char *read_file(const char *path);
+
+static int read_inputs(const char *path)
+{
+    char *text = read_file(path), *line, *save = NULL, *tok, *tsave = NULL;
+    long cap = 0;
+    if (text == NULL) { fprintf(stderr, "host: cannot read input file %s\n", path); return 0; }
+    for (line = strtok_r(text, "\n", &save); line; line = strtok_r(NULL, "\n", &save)) {
+        size_t col = 0;
+        if (n_in == 0 && n_rows == 0 && strncmp(line, "time", 4) == 0) { /* the header: VRs */
+            for (tok = strtok_r(line, ",\r", &tsave), tok = strtok_r(NULL, ",\r", &tsave);
+                 tok && n_in < MAX_VARS; tok = strtok_r(NULL, ",\r", &tsave))
+                in_vr[n_in++] = (unsigned)strtoul(tok, NULL, 10);
+            continue;
+        }
+        if (n_rows >= cap) {
+            cap = cap ? 2 * cap : 256;
+            in_rows = realloc(in_rows, (size_t)cap * (n_in ? n_in : 1) * sizeof(double));
+        }
+        tok = strtok_r(line, ",\r", &tsave); /* time */
+        for (tok = strtok_r(NULL, ",\r", &tsave); tok && col < n_in; tok = strtok_r(NULL, ",\r", &tsave))
+            in_rows[n_rows * (long)n_in + (long)col++] = strtod(tok, NULL);
+        if (col != n_in) { fprintf(stderr, "host: row %ld of %s has %zu inputs, not %zu\n", n_rows, path, col, n_in); free(text); return 0; }
+        n_rows++;
+    }
+    free(text);
+    return 1;
+}
 
 static int read_spec(const char *path)
 {
@@ -103,6 +141,15 @@ static int option(const char *key, const char *value)
         if (eq == NULL || n_set >= MAX_VARS) { fprintf(stderr, "host: bad --set %s\n", value); return 0; }
         set_vr[n_set] = (unsigned)strtoul(value, NULL, 10);
         set_value[n_set++] = strtod(eq + 1, NULL);
+    } else if (strcmp(key, "--set-int") == 0) {
+        char *eq = strchr(value, '=');
+        if (eq == NULL || n_int >= MAX_VARS) { fprintf(stderr, "host: bad --set-int %s\n", value); return 0; }
+        int_vr[n_int] = (unsigned)strtoul(value, NULL, 10);
+        int_value[n_int++] = (int)strtol(eq + 1, NULL, 10);
+    } else if (strcmp(key, "--input") == 0) {
+        return read_inputs(value);
+    } else if (strcmp(key, "--rollback") == 0) {
+        rollback = strtol(value, NULL, 10);
     } else if (strcmp(key, "--out") == 0) {
         char *copy = strdup(value), *tok, *save = NULL;
         for (tok = strtok_r(copy, ",", &save); tok && n_out < MAX_VARS; tok = strtok_r(NULL, ",", &save))
@@ -152,6 +199,17 @@ int main(int argc, char **argv)
     fmi2GetRealTYPE *GetReal;
     fmi2DoStepTYPE *DoStep;
     fmi2TerminateTYPE *Terminate;
+    fmi2SetIntegerTYPE *SetInteger;
+    fmi2GetFMUstateTYPE *GetFMUstate;
+    fmi2SetFMUstateTYPE *SetFMUstate;
+    fmi2FreeFMUstateTYPE *FreeFMUstate;
+    fmi2SerializedFMUstateSizeTYPE *SerializedFMUstateSize;
+    fmi2SerializeFMUstateTYPE *SerializeFMUstate;
+    fmi2DeSerializeFMUstateTYPE *DeSerializeFMUstate;
+    fmi2FMUstate fmu_state = NULL;
+    fmi2Byte *saved = NULL;
+    size_t saved_size = 0;
+    int pass;
     fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
     double values[MAX_VARS], t = 0.0;
     fmi2Component c;
@@ -183,7 +241,9 @@ int main(int argc, char **argv)
     }
     if (!LOAD(Instantiate) || !LOAD(FreeInstance) || !LOAD(SetupExperiment) ||
         !LOAD(EnterInitializationMode) || !LOAD(ExitInitializationMode) || !LOAD(SetReal) ||
-        !LOAD(GetReal) || !LOAD(DoStep) || !LOAD(Terminate)) {
+        !LOAD(GetReal) || !LOAD(DoStep) || !LOAD(Terminate) || !LOAD(SetInteger) ||
+        !LOAD(GetFMUstate) || !LOAD(SetFMUstate) || !LOAD(FreeFMUstate) ||
+        !LOAD(SerializedFMUstateSize) || !LOAD(SerializeFMUstate) || !LOAD(DeSerializeFMUstate)) {
         fprintf(stderr, "host: %s lacks an FMI 2.0 function\n", path);
         return 1;
     }
@@ -193,22 +253,43 @@ int main(int argc, char **argv)
     CHECK(SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2True, stop));
     CHECK(EnterInitializationMode(c));
     for (j = 0; j < n_set; j++) CHECK(SetReal(c, &set_vr[j], 1, &set_value[j]));
+    for (j = 0; j < n_int; j++) CHECK(SetInteger(c, &int_vr[j], 1, &int_value[j]));
     CHECK(ExitInitializationMode(c));
 
     printf("time");
     for (j = 0; j < n_out; j++) printf(",%u", out_vr[j]);
     printf("\n");
     n_steps = (long)(stop / step + 0.5);
-    for (k = 0; k <= n_steps; k++) {
-        if (k > 0) {
-            CHECK(DoStep(c, t, step, fmi2True));
-            t = k * step; /* integer ticks: no drift */
-        }
-        if (n_out) CHECK(GetReal(c, out_vr, n_out, values));
-        printf("%.17g", t);
-        for (j = 0; j < n_out; j++) printf(",%.17g", values[j]);
-        printf("\n");
+    if (n_in && n_rows < n_steps + 1) {
+        fprintf(stderr, "host: the input file has %ld rows, %ld needed\n", n_rows, n_steps + 1);
+        return 1;
     }
+    for (pass = 0; pass < (rollback >= 0 ? 2 : 1); pass++) {
+        long k0 = pass ? rollback : 0;
+        if (pass) { /* back to tick `rollback`, from the serialised state */
+            printf("rollback\n");
+            CHECK(DeSerializeFMUstate(c, saved, saved_size, &fmu_state));
+            CHECK(SetFMUstate(c, fmu_state));
+            CHECK(FreeFMUstate(c, &fmu_state));
+        }
+        for (k = k0; k <= n_steps; k++) {
+            t = k * step; /* integer ticks: no drift */
+            if (!pass && k == rollback) {
+                CHECK(GetFMUstate(c, &fmu_state));
+                CHECK(SerializedFMUstateSize(c, fmu_state, &saved_size));
+                saved = malloc(saved_size ? saved_size : 1);
+                CHECK(SerializeFMUstate(c, fmu_state, saved, saved_size));
+                CHECK(FreeFMUstate(c, &fmu_state));
+            }
+            if (n_in) CHECK(SetReal(c, in_vr, n_in, &in_rows[k * (long)n_in]));
+            if (n_out) CHECK(GetReal(c, out_vr, n_out, values));
+            printf("%.17g", t);
+            for (j = 0; j < n_out; j++) printf(",%.17g", values[j]);
+            printf("\n");
+            if (k < n_steps) CHECK(DoStep(c, t, step, fmi2True));
+        }
+    }
+    t = n_steps * step;
     if (bench > 0) {
         double t0 = now();
         for (k = 0; k < bench; k++) CHECK(GetReal(c, out_vr, n_out ? n_out : 1, values));
@@ -219,6 +300,8 @@ int main(int argc, char **argv)
     }
     CHECK(Terminate(c));
     FreeInstance(c);
+    free(saved);
+    free(in_rows);
     free(dir);
     return 0;
 }
