@@ -43,7 +43,11 @@ that of ``P~_i`` even for alpha -> 0 or 1. The fast path interpolates ``g_i = R_
 from __future__ import annotations
 
 import bisect
+import collections
+import hashlib
 import math
+import sys
+from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 import numpy as np
@@ -719,6 +723,23 @@ class _Piecewise:
             all_vals[new] = check_vals
             vals, m = all_vals, 3 * m
 
+    def data(self) -> dict:
+        """The interpolant as plain data (lists and arrays), to rebuild it with :meth:`from_data`."""
+        return {"breaks": list(self.breaks), "coeffs": [np.array(c) for c in self.coeffs],
+                "max_error": self.max_error, "n_solves": self.n_solves}
+
+    @classmethod
+    def from_data(cls, data: dict) -> "_Piecewise":
+        self = cls.__new__(cls)
+        self.breaks, self.coeffs = list(data["breaks"]), [np.array(c) for c in data["coeffs"]]
+        self.max_error, self.n_solves = data["max_error"], data["n_solves"]
+        self.lo, self.hi = self.breaks[0], self.breaks[-1]
+        self._bounds = np.array(self.breaks)
+        self._inner = self.breaks[1:-1]
+        self._ks = [np.arange(len(c)) for c in self.coeffs]
+        self.degree = max(len(c) for c in self.coeffs) - 1
+        return self
+
     def __call__(self, x: float) -> np.ndarray:
         i = bisect.bisect_right(self._inner, x)
         a, b = self.breaks[i], self.breaks[i + 1]
@@ -741,6 +762,29 @@ def _normwise_error(d_A: int, floor: float = 0.0):
 
 
 # -------------------------------------------------------------------------- fast paths
+#: The verified gain maps built in this process, as plain data, keyed by the game's data.
+#: Building one takes a fraction of a second to seconds; every run of a sweep with the same
+#: driver plays the same game, and both players of a run play it too. The dict lives on the
+#: ``sys`` module so that the two player FMUs, which ship (and import) their own private
+#: copies of this module, share it; the key includes a digest of this file, so copies built
+#: from other versions of the solver never share. Least recently used entries go first.
+_GAIN_MAPS: "collections.OrderedDict[bytes, dict]" = sys.__dict__.setdefault(
+    "_takeover_gain_maps", collections.OrderedDict())
+_GAIN_MAPS_MAX = 128
+_SOLVER_DIGEST = hashlib.sha256(Path(__file__).read_bytes()).digest()
+
+
+def _gain_map_key(game: "Game", mode: str, tol: float) -> bytes:
+    h = hashlib.sha256(_SOLVER_DIGEST)
+    h.update(f"{mode}|{tol!r}|{game.T!r}".encode())
+    for M in (game.A, game.B_A, game.B_D, game.R_A, game.R_D, game.Q_A_max, game.Q_D_max,
+              game.S_A_max, game.S_D_max):
+        a = np.ascontiguousarray(M, dtype=float)
+        h.update(repr(a.shape).encode())
+        h.update(a.tobytes())
+    return h.digest()
+
+
 class GainMap:
     """``alpha -> (K_A, K_D)`` for any alpha in [0, 1], exact to ``tol`` (relative).
 
@@ -770,7 +814,17 @@ class GainMap:
                 gA, gD = game.normalised_infinite(alphas, known)
             return np.hstack((gA, gD))
 
-        self._interp = _Piecewise(f, 0.0, 1.0, _normwise_error(d_A), tol)
+        key = _gain_map_key(game, mode, tol)
+        cached = _GAIN_MAPS.get(key)
+        if cached is None:
+            self._interp = _Piecewise(f, 0.0, 1.0, _normwise_error(d_A), tol)
+            _GAIN_MAPS[key] = self._interp.data()
+            while len(_GAIN_MAPS) > _GAIN_MAPS_MAX:
+                _GAIN_MAPS.popitem(last=False)
+        else:
+            _GAIN_MAPS.move_to_end(key)
+            self._interp = _Piecewise.from_data(cached)
+        self.from_cache = cached is not None  #: built by an earlier instance in this process
         self.max_error = self._interp.max_error  #: largest measured relative error at build
         self.n_solves = self._interp.n_solves  #: exact solves used to build and check
         self.pieces = len(self._interp.coeffs)

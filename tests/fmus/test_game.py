@@ -206,6 +206,25 @@ def test_gain_map_default_weights_within_1e7_of_reference():
     _check_map(gm, Q_A_MAX, Q_D_MAX, 1.0, 1.0, ALPHAS)
 
 
+def test_gain_map_cache_is_shared_and_keyed_by_the_game():
+    """A second map of the same game comes from the process cache, identical to the first;
+    any change of the game's data builds a new one."""
+    import sys
+    from fmus.common import game as game_module
+    game_module._GAIN_MAPS.clear()
+    first = GainMap(Game(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 1.0, T))
+    again = GainMap(Game(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 1.0, T))
+    assert (first.from_cache, again.from_cache) == (False, True)
+    assert sys._takeover_gain_maps is game_module._GAIN_MAPS  # shared by every copy in the process
+    for alpha in np.linspace(0.0, 1.0, 37):
+        for k1, k2 in zip(first(alpha), again(alpha)):
+            assert np.array_equal(k1, k2)
+    other = GainMap(Game(A, B, B, Q_A_MAX, np.asarray(Q_D_MAX) * 1.01, 1.0, 1.0, T))
+    assert not other.from_cache
+    assert not np.allclose(other(0.5)[1], first(0.5)[1])
+    assert not GainMap(Game(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 1.0, 1.2 * T)).from_cache
+
+
 @pytest.mark.parametrize("seed", [11, 12])
 def test_gain_map_random_user_weights(seed):
     Q_Am, Q_Dm, R_A, R_D = random_weights(seed)
