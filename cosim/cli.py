@@ -203,6 +203,8 @@ def cmd_info(args) -> int:
     return 0
 
 
+from . import cli_study  # noqa: E402,F401  (registers sweep, fit-driver, report, study)
+
 # ---------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="takeover", description="Game-theoretic steering takeover "
