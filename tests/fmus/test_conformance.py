@@ -256,3 +256,39 @@ def test_fmu_state_capability_works(built_fmus, model):
         fmu.slave.freeFMUstate(st)
     finally:
         fmu.close()
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_no_host_memory_functions_and_unsupported_calls_refuse(built_fmus, model):
+    """canNotUseMemoryManagementFunctions: the host's allocateMemory/freeMemory are never
+    called; canInterpolateInputs = providesDirectionalDerivative = false: the functions
+    exist and return fmi2Error."""
+    import ctypes
+    from fmpy import calloc, free
+    from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+    calls = []
+    md = read_model_description(str(built_fmus[model]))
+    folder = extract(str(built_fmus[model]), unzipdir=tempfile.mkdtemp(prefix="conformance_"))
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=model, instanceName="memory")
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(lambda *args: None)
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(lambda n, size: calls.append("alloc") or calloc(n, size))
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(lambda p: calls.append("free") or free(p))
+    slave.instantiate(callbacks=callbacks)
+    try:
+        slave.setupExperiment(startTime=0.0)
+        slave.enterInitializationMode()
+        slave.exitInitializationMode()
+        for k in range(3):
+            slave.doStep(k * 0.01, 0.01)
+        state = slave.getFMUstate()
+        slave.setFMUstate(slave.deSerializeFMUstate(slave.serializeFMUstate(state)))
+        vr = (ctypes.c_uint * 1)(md.modelVariables[-1].valueReference)
+        order, value, out = (ctypes.c_int * 1)(1), (ctypes.c_double * 1)(1.0), (ctypes.c_double * 1)()
+        assert slave.dll.fmi2SetRealInputDerivatives(slave.component, vr, 1, order, value) == 3
+        assert slave.dll.fmi2GetDirectionalDerivative(slave.component, vr, 1, vr, 1, value, out) == 3
+        slave.terminate()
+    finally:
+        slave.freeInstance()
+    assert calls == []
