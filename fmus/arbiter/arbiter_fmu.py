@@ -32,7 +32,7 @@ class Arbiter(Slave):
         super().__init__(**kwargs)
         d = TransitionParams(strategy=STRATEGIES.index("adaptive"))
         self.parameter("strategy", d.index, None, f"transition strategy: {STRATEGY_MAPPING}",
-                       check=_check_strategy, kind="Integer")
+                       check=_check_strategy, kind="Integer", min=0, max=len(STRATEGIES) - 1)
         self.parameter("t_S", d.t_S, "s", "start of the takeover window (alpha = 0 before)", check=_finite)
         self.parameter("t_E", d.t_E, "s", "end of the takeover window (alpha = 1 from t_E on); > t_S",
                        check=_finite)

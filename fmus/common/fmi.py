@@ -155,11 +155,28 @@ class Slave(Fmi2Slave):
         """A continuous Real output; ``depends_on`` lists the inputs it depends on directly."""
         if getter is None:
             setattr(self, name, 0.0)
+        else:
+            getter = self._guarded(name, getter)
         self._meta[name] = _Meta(unit, depends_on=depends_on)
         self.register_variable(Real(name, causality=Fmi2Causality.output,
                                     variability=Fmi2Variability.continuous,
                                     initial=Fmi2Initial.calculated, description=description,
                                     getter=getter))
+
+    def _guarded(self, name: str, getter):
+        """``getter`` such that an exception is logged as an error naming the output (the
+        front turns the call into fmi2Error) and NaN is returned: an exception raised into
+        pythonfmu's C layer would be fmi2Fatal and destroy the instance."""
+
+        def guarded():
+            try:
+                return getter()
+            except Exception as e:
+                self._error(f"output {name} is undefined: {type(e).__name__}: {e}")
+                return math.nan
+
+        guarded.__qualname__ = guarded.__name__ = f"guarded<{name}>"
+        return guarded
 
     # ------------------------------------------------------------ to be overridden
     def make_core(self):
@@ -202,6 +219,12 @@ class Slave(Fmi2Slave):
             self._error("doStep refused: " + (f"initialization failed ({self.failed})" if self.failed
                                                else "the FMU was not initialized"))
             return False
+        for what, value in (("currentCommunicationPoint", current_time), ("communicationStepSize", step_size)):
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or \
+                    (what == "communicationStepSize" and value < 0.0):
+                self._error(f"doStep refused: {what} = {value!r} is invalid: must be a finite number"
+                            f"{' >= 0 s' if what == 'communicationStepSize' else ''}; the state is unchanged")
+                return False
         # Cores are transactional: they check their inputs and their new state before
         # committing it, so a step that raises leaves the state as it was.
         try:
@@ -228,8 +251,10 @@ class Slave(Fmi2Slave):
         for vr, value in zip(vrs, values):
             var = self.vars.get(vr)
             if not isinstance(var, var_type):
-                self._error(f"set{var_type.__name__} refused: value reference {vr} is not a "
-                            f"{var_type.__name__} variable of this FMU")
+                what = (f"value reference {vr} is {var.name}, a {type(var).__name__} {var.causality.name}"
+                        if var is not None else f"value reference {vr} is no variable of this FMU")
+                self._error(f"set{var_type.__name__} refused: {what}, not a {var_type.__name__} "
+                            f"(value {value!r} not set); the value is unchanged")
                 continue
             meta = self._meta.get(var.name)
             if var.causality == Fmi2Causality.parameter and meta is not None and meta.check is not None:

@@ -75,7 +75,8 @@ class PlayerSlave(Slave):
             _PINNED_GLOBALS.append(vars(module))
         vehicle = VehicleParams()
         for name, (unit, desc, _) in VehicleParams.FIELDS.items():
-            self.parameter(name, float(getattr(vehicle, name)), unit, desc, check=_check_vehicle_datum)
+            self.parameter(name, float(getattr(vehicle, name)), unit, desc, check=_check_vehicle_datum,
+                           min=0.0)  # > 0 or >= 0 (VehicleParams.FIELDS)
         for player, who, Q in (("A", "ADAS", Q_A_DEFAULT), ("D", "driver", Q_D_DEFAULT)):
             for state, q, desc in zip(STATE_NAMES, Q, STATE_DESCRIPTIONS):
                 self.parameter(f"Q_{player}_{state}", float(q), "1",

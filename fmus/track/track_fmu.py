@@ -39,23 +39,27 @@ class Track(Slave):
         super().__init__(**kwargs)
         d = ReferenceParams()
         self.parameter("maneuver", d.maneuver, None, f"maneuver: {MANEUVER_MAPPING}",
-                       check=_one_of((0, 1, 2), MANEUVER_MAPPING), kind="Integer")
+                       check=_one_of((0, 1, 2), MANEUVER_MAPPING), kind="Integer", min=0, max=2)
         self.parameter("profile", d.profile, None, f"profile of the transitions: {PROFILE_MAPPING}",
-                       check=_one_of((-1, 0, 1, 2), PROFILE_MAPPING), kind="Integer")
+                       check=_one_of((-1, 0, 1, 2), PROFILE_MAPPING), kind="Integer",
+                       min=-1, max=2)
         self.parameter("t_start", d.t_start, "s", "start of the (first) lane change", check=_finite)
-        self.parameter("lc_duration", d.lc_duration, "s", "LC: duration of the lane change", check=_positive)
+        self.parameter("lc_duration", d.lc_duration, "s", "LC: duration of the lane change", check=_positive,
+                       min=0.0)
         self.parameter("lc_offset", d.lc_offset, "m", "LC: lateral offset of the target lane", check=_finite)
         self.parameter("dlc_offset", d.dlc_offset, "m", "DLC: lateral offset (ISO 3888-1: 3.5 m)", check=_finite)
         self.parameter("dlc_duration", d.dlc_duration, "s", "DLC: duration of each of the two changes",
-                       check=_positive)
-        self.parameter("dlc_hold", d.dlc_hold, "s", "DLC: time spent in the other lane", check=_non_negative)
-        self.parameter("v", d.v, "m/s", "constant longitudinal speed (as the Vehicle's v)", check=_positive)
+                       check=_positive, min=0.0)
+        self.parameter("dlc_hold", d.dlc_hold, "s", "DLC: time spent in the other lane", check=_non_negative,
+                       min=0.0)
+        self.parameter("v", d.v, "m/s", "constant longitudinal speed (as the Vehicle's v)", check=_positive,
+                       min=0.0)
         self.parameter("table_file", d.table_file, None,
                        "table: CSV file of points (x, y_ref); a relative path is looked up in the "
                        "FMU's resources, then the Track's folder (tables/...), then the working directory",
                        check=_string, kind="String")
         self.parameter("table_axis", d.table_axis, None, f"table: meaning of x, {AXIS_MAPPING}",
-                       check=_one_of((0, 1), AXIS_MAPPING), kind="Integer")
+                       check=_one_of((0, 1), AXIS_MAPPING), kind="Integer", min=0, max=1)
         self.output("y_ref", "m", "reference lateral position")
         self.output("psi_ref", "rad", "reference yaw angle, ydot_ref / v")
         self.output("psi_dot_ref", "rad/s", "reference yaw rate, yddot_ref / v (0 on linear ramps)")

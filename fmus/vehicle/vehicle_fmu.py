@@ -25,7 +25,8 @@ class Vehicle(Slave):
         super().__init__(**kwargs)
         defaults = VehicleParams()
         for name, (unit, desc, _) in VehicleParams.FIELDS.items():
-            self.parameter(name, float(getattr(defaults, name)), unit, desc, check=_check_vehicle_datum)
+            self.parameter(name, float(getattr(defaults, name)), unit, desc, check=_check_vehicle_datum,
+                           min=0.0)  # > 0 or >= 0 (VehicleParams.FIELDS)
         for name, unit, desc in zip(STATE_NAMES, STATE_UNITS, STATE_DESCRIPTIONS):
             self.parameter(f"{name}0", 0.0, unit, f"initial {desc}", check=_check_finite)
         self.input("T_D", 0.0, "N.m", "driver torque on the steering wheel")
