@@ -81,6 +81,8 @@ def extracted(fmu_path: Path) -> str:
     if folder is None or not Path(folder).is_dir():
         if not _EXTRACTED:
             atexit.register(lambda: [shutil.rmtree(d, ignore_errors=True) for d in _EXTRACTED.values()])
+        from .system import check_archive
+        check_archive(fmu_path, "FMU")  # zip slip: refused before anything is extracted
         folder = extract(str(fmu_path), unzipdir=tempfile.mkdtemp(prefix=f"takeover-{fmu_path.stem}-"))
         _EXTRACTED[key] = folder
     return folder
@@ -136,7 +138,8 @@ class Slave:
         self.out_ptr = None  # pointer into signals, set by the Master
 
     def last_messages(self, n: int = 3) -> str:
-        msgs = [m for m in self.messages if m.strip() and not m.startswith("[OK]")]
+        # the first line of each (a message may carry a traceback after it): a Failure is one line
+        msgs = [m.strip().splitlines()[0] for m in self.messages if m.strip() and not m.startswith("[OK]")]
         return " | ".join(msgs[-n:])
 
     def check(self, status: int, what: str, t: float) -> Optional[Failure]:

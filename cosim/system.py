@@ -17,10 +17,12 @@ repository's ``build/out/`` (where ``build/build_fmus.py`` writes the FMUs).
 """
 from __future__ import annotations
 
+import math
 import os
+import stat
 import xml.etree.ElementTree as ET
 import zipfile
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any, Optional
 
 import attrs
@@ -262,15 +264,47 @@ def read_ssd(path, fmu_search: Optional[list[Path]] = None) -> System:
     return System(system_node.get("name") or path.stem, path, components, connections, step, start, stop)
 
 
-def read_ssp(path, into: Path) -> System:
-    """Unpack an .ssp archive into the folder ``into`` and read its SystemStructure.ssd."""
+def check_archive(path, what: str = "FMU") -> list[str]:
+    """The member names of the zip archive ``path`` (an FMU or an .ssp), checked before
+    anything is extracted: SystemDescriptionError if it is missing, not a zip, or holds a
+    member that would land outside the extraction folder (``../x``, an absolute path, a
+    drive letter, a backslash, a symbolic link: "zip slip"), or an FMU without a
+    modelDescription.xml at its root."""
     path = Path(path)
     try:
         with zipfile.ZipFile(path) as z:
-            if "SystemStructure.ssd" not in z.namelist():
-                raise _err(path, "no SystemStructure.ssd at the root of the archive")
+            infos = z.infolist()
+    except FileNotFoundError:
+        raise _err(path, f"{what} file not found") from None
+    except IsADirectoryError:
+        raise _err(path, f"is a folder, not an {what} archive") from None
+    except zipfile.BadZipFile:
+        raise _err(path, f"not a zip archive (an {what} is one)") from None
+    except OSError as e:
+        raise _err(path, f"cannot read: {e.strerror or e}") from None
+    for info in infos:
+        name = info.filename
+        parts = PurePosixPath(name).parts
+        if (name.startswith("/") or "\\" in name or ".." in parts or (parts and ":" in parts[0])
+                or stat.S_ISLNK(info.external_attr >> 16)):
+            raise _err(path, f"archive member {name!r} would be extracted outside the extraction "
+                             "folder (zip slip); refusing to extract it")
+    names = [i.filename for i in infos]
+    if what == "FMU" and "modelDescription.xml" not in names:
+        raise _err(path, "no modelDescription.xml at the root of the archive: not an FMU")
+    return names
+
+
+def read_ssp(path, into: Path) -> System:
+    """Unpack an .ssp archive into the folder ``into`` and read its SystemStructure.ssd."""
+    path = Path(path)
+    names = check_archive(path, "SSP")
+    if "SystemStructure.ssd" not in names:
+        raise _err(path, "no SystemStructure.ssd at the root of the archive")
+    try:
+        with zipfile.ZipFile(path) as z:
             z.extractall(into)
-    except (zipfile.BadZipFile, FileNotFoundError) as e:
+    except (zipfile.BadZipFile, OSError) as e:
         raise _err(path, f"not a readable .ssp archive ({e})") from None
     return read_ssd(Path(into) / "SystemStructure.ssd", fmu_search=[])
 
@@ -296,6 +330,10 @@ def validate(system: System) -> None:
                              f".ssd and in {', '.join(str(p) for p in fmu_search_path())}); "
                              "build the FMUs with `python build/build_fmus.py` (or `make fmus`)")
         if comp.model_description is None:
+            try:
+                check_archive(comp.fmu_path, "FMU")
+            except SystemDescriptionError as e:
+                raise _err(path, f"component {comp.name}: {e}") from None
             try:
                 comp.model_description = read_model_description(str(comp.fmu_path))
             except Exception as e:
@@ -329,6 +367,9 @@ def validate(system: System) -> None:
                 else:
                     raise _err(path, f"component {comp.name}: parameter {p.name} (from {p.origin}) is given "
                                      f"as {p.type} but the FMU's variable is {_fmi_type(var)}")
+            problem = out_of_bounds(var, p.value)
+            if problem:
+                raise _err(path, f"component {comp.name}: parameter {p.name} (from {p.origin}) {problem}")
     targets: dict[str, Connection] = {}
     for c in system.connections:
         for end, elem, connector in (("start", c.start_element, c.start_connector),
@@ -356,6 +397,25 @@ def validate(system: System) -> None:
             if var.causality == "input" and f"{comp.name}.{var.name}" not in targets:
                 raise _err(path, f"input {comp.name}.{var.name} is not connected")
     system.validated = True
+
+
+def out_of_bounds(var, value) -> Optional[str]:
+    """Why ``value`` is not allowed for the FMU variable ``var`` by its modelDescription
+    (non-finite Real, below min, above max), or None. (Stricter rules, e.g. a mass > 0
+    where min = 0, are the FMU's: it refuses the value when it is set.)"""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    if isinstance(value, float) and not math.isfinite(value):
+        return f"= {value!r} is not a finite number"
+    for bound, word, bad in ((var.min, "min", lambda v, b: v < b), (var.max, "max", lambda v, b: v > b)):
+        if bound is not None:
+            try:
+                b = float(bound)
+            except ValueError:
+                continue
+            if bad(value, b):
+                return f"= {value!r} is {'below' if word == 'min' else 'above'} the FMU's {word} {bound}"
+    return None
 
 
 # ------------------------------------------------------------------------- overrides
@@ -408,5 +468,8 @@ def apply_overrides(system: System, overrides: dict[str, Any]) -> dict[str, dict
                     (float(value) if type_ == "Real" else int(value) if type_ == "Integer" else value)
             except (TypeError, ValueError):
                 raise SystemDescriptionError(f"{comp_name}.{name}: {value!r} is not a valid {type_}") from None
+            problem = out_of_bounds(var, v)
+            if problem:
+                raise SystemDescriptionError(f"{comp_name}.{name} {problem} ({key}={value})")
             params[comp_name][name] = ParameterValue(name, type_, v, "override")
     return params
