@@ -14,7 +14,9 @@
   thread per worker, no dashboard), or an existing scheduler. Each worker process keeps one
   :class:`cosim.run.Runner` per system in a module-level cache: FMUs are loaded once per
   process and reset (``fmi2Reset``) between runs, never reloaded. Tasks are submitted with
-  ``retries`` so a run lost with its worker is run again elsewhere.
+  ``retries`` so a run lost with its worker is run again elsewhere. The runs of one driver
+  share one game, whose gain map (cached per process by ``fmus.common.game``) is the costly
+  part of initialization, so each driver's runs prefer one worker (:func:`driver_homes`).
 * The table (one row per run, every metric) is written to ``<out>/table.csv`` (and
   ``table.parquet`` when pyarrow is installed). Normalisation across strategies is the
   report's job (:mod:`cosim.report`), not the sweep's.
@@ -289,6 +291,27 @@ def make_client(workers: int = 2, scheduler: Optional[str] = None):
     return Client(cluster)
 
 
+def driver_homes(specs: Sequence[RunSpec], workers: Sequence[str]) -> dict[str, list[str]]:
+    """A preferred worker per driver, balancing the number of runs.
+
+    Runs of one driver share one game, whose verified gain map is the expensive part of a
+    run's initialization (about a second) and is cached per process (fmus.common.game); so
+    each driver's runs go to one worker (a loose restriction: if that worker is lost, any
+    other takes them). With one worker (or none known yet) there is nothing to choose."""
+    if len(workers) < 2:
+        return {}
+    count: dict[str, int] = {}
+    for s in specs:
+        count[s.driver] = count.get(s.driver, 0) + 1
+    load = {w: 0 for w in workers}
+    homes = {}
+    for d in sorted(count, key=lambda d: -count[d]):
+        w = min(load, key=load.get)
+        homes[d] = [w]
+        load[w] += count[d]
+    return homes
+
+
 def run_sweep(sweep: Sweep, out, *, workers: int = 2, scheduler: Optional[str] = None, client=None,
               retries: int = 2, progress: bool = True, on_result: Optional[Callable] = None) -> SweepOutcome:
     """Run the runs of ``sweep`` not yet in ``out``; write ``out/table.csv``; the outcome."""
@@ -305,8 +328,10 @@ def run_sweep(sweep: Sweep, out, *, workers: int = 2, scheduler: Optional[str] =
         own = client is None
         client = make_client(workers, scheduler) if own else client
         try:
+            home = driver_homes(todo, list(client.scheduler_info()["workers"]))
             futures = [client.submit(execute, s.as_task(), key=f"takeover-run-{s.key}", pure=False,
-                                     retries=retries) for s in todo]
+                                     retries=retries, workers=home.get(s.driver),
+                                     allow_other_workers=s.driver in home) for s in todo]
             bar = TextBar(len(specs), enabled=progress)
             bar.n = len(specs) - len(todo)
             try:
