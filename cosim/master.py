@@ -54,6 +54,14 @@ class Failure:
         return f"{self.component} failed at t = {self.time:.6g} s: {self.reason}"
 
 
+def raised(slave, what: str, t: float, e: Exception) -> Failure:
+    """The Failure of a call into ``slave`` that raised a Python exception (a raw fmi2 call
+    does not, but a wrapped or instrumented one may): the run stops, nothing is lost."""
+    msgs = slave.last_messages() if hasattr(slave, "last_messages") else ""
+    return Failure(getattr(slave, "name", "?"), t, f"{what} raised {type(e).__name__}: {e}"
+                   + (f" ({msgs})" if msgs else ""))
+
+
 def tick_time(k: int, h_ns: int) -> float:
     """``t_k`` in seconds, correctly rounded from integer nanoseconds."""
     return (k * h_ns) / 1e9
@@ -248,21 +256,25 @@ class GaussSeidel(Algorithm):
 
     def exchange(self, t: float) -> Optional[Failure]:
         sig = self.m.signals
-        for s in self.m.order:
-            if s.feedthrough and s.n_in:
+        s = None
+        try:
+            for s in self.m.order:
+                if s.feedthrough and s.n_in:
+                    np.take(sig, s.in_src, out=s.in_np)
+                    st = s.setReal(s.c, s.in_vr, s.n_in, s.in_buf)
+                    if st > 1:
+                        return s.check(st, "fmi2SetReal", t)
+                if s.n_out:
+                    st = s.getReal(s.c, s.out_vr, s.n_out, s.out_ptr)
+                    if st > 1:
+                        return s.check(st, "fmi2GetReal", t)
+            for s in self.m.plain_with_inputs:
                 np.take(sig, s.in_src, out=s.in_np)
                 st = s.setReal(s.c, s.in_vr, s.n_in, s.in_buf)
                 if st > 1:
                     return s.check(st, "fmi2SetReal", t)
-            if s.n_out:
-                st = s.getReal(s.c, s.out_vr, s.n_out, s.out_ptr)
-                if st > 1:
-                    return s.check(st, "fmi2GetReal", t)
-        for s in self.m.plain_with_inputs:
-            np.take(sig, s.in_src, out=s.in_np)
-            st = s.setReal(s.c, s.in_vr, s.n_in, s.in_buf)
-            if st > 1:
-                return s.check(st, "fmi2SetReal", t)
+        except Exception as e:
+            return raised(s, "the exchange (fmi2SetReal/fmi2GetReal)", t, e)
         return None
 
     def run(self, n_steps: int, k0: int, observe, progress, stamps=None) -> tuple[int, Optional[Failure]]:
@@ -275,23 +287,26 @@ class GaussSeidel(Algorithm):
                 stamps[k - k0] = clock()
             t = (k * h_ns) / 1e9
             f = exchange(t)
-            if f is None:
-                f = m.check_finite(t)
+            f = m.check_finite(t) if f is None else m.root_cause(f, t)
             if f is not None:
                 return k, f
             observe(k, sig)
-            for s in slaves:
-                st = s.doStep(s.c, t, h, 1)
-                if st:
-                    if st > 1:
-                        return k + 1, s.check(st, f"fmi2DoStep(t = {t:.6g} s, h = {h:g} s)", t)
+            try:
+                for s in slaves:
+                    st = s.doStep(s.c, t, h, 1)
+                    if st:
+                        if st > 1:
+                            return k + 1, s.check(st, f"fmi2DoStep(t = {t:.6g} s, h = {h:g} s)", t)
+            except Exception as e:
+                return k + 1, raised(s, f"fmi2DoStep(t = {t:.6g} s, h = {h:g} s)", t, e)
             if progress is not None and (k & 63) == 0:
                 progress(k)
         k = k0 + n_steps
         if stamps is not None:
             stamps[n_steps] = clock()
         t = (k * h_ns) / 1e9
-        f = exchange(t) or m.check_finite(t)
+        f = exchange(t)
+        f = m.check_finite(t) if f is None else m.root_cause(f, t)
         if f is not None:
             return k, f
         observe(k, sig)
@@ -311,19 +326,27 @@ class Jacobi(Algorithm):
 
     def _set_all(self, t: float) -> Optional[Failure]:
         sig = self.m.signals
-        for s in self.m.with_inputs:
-            np.take(sig, s.in_src, out=s.in_np)
-            st = s.setReal(s.c, s.in_vr, s.n_in, s.in_buf)
-            if st > 1:
-                return s.check(st, "fmi2SetReal", t)
+        s = None
+        try:
+            for s in self.m.with_inputs:
+                np.take(sig, s.in_src, out=s.in_np)
+                st = s.setReal(s.c, s.in_vr, s.n_in, s.in_buf)
+                if st > 1:
+                    return s.check(st, "fmi2SetReal", t)
+        except Exception as e:
+            return raised(s, "fmi2SetReal", t, e)
         return None
 
     def _get_all(self, t: float) -> Optional[Failure]:
-        for s in self.m.slaves:
-            if s.n_out:
-                st = s.getReal(s.c, s.out_vr, s.n_out, s.out_ptr)
-                if st > 1:
-                    return s.check(st, "fmi2GetReal", t)
+        s = None
+        try:
+            for s in self.m.slaves:
+                if s.n_out:
+                    st = s.getReal(s.c, s.out_vr, s.n_out, s.out_ptr)
+                    if st > 1:
+                        return s.check(st, "fmi2GetReal", t)
+        except Exception as e:
+            return raised(s, "fmi2GetReal", t, e)
         return None
 
     def initialize(self) -> Optional[Failure]:
@@ -357,10 +380,13 @@ class Jacobi(Algorithm):
             f = set_all(t)
             if f:
                 return k + 1, f
-            for s in slaves:
-                st = s.doStep(s.c, t, h, 1)
-                if st > 1:
-                    return k + 1, s.check(st, f"fmi2DoStep(t = {t:.6g} s, h = {h:g} s)", t)
+            try:
+                for s in slaves:
+                    st = s.doStep(s.c, t, h, 1)
+                    if st > 1:
+                        return k + 1, s.check(st, f"fmi2DoStep(t = {t:.6g} s, h = {h:g} s)", t)
+            except Exception as e:
+                return k + 1, raised(s, f"fmi2DoStep(t = {t:.6g} s, h = {h:g} s)", t, e)
             t1 = ((k + 1) * h_ns) / 1e9
             f = get_all(t1) or m.check_finite(t1)
             if f:
@@ -438,8 +464,23 @@ class Master:
         if not bad:
             return None
         name = self.columns[bad[0]]
-        return Failure(name.split(".")[0], t, f"output {name.split('.', 1)[1]} is {self.signals[bad[0]]} "
-                                              f"(non-finite)")
+        comp = name.split(".")[0]
+        slave = getattr(self, "index", {}).get(comp)
+        msgs = slave.last_messages() if slave is not None else ""
+        return Failure(comp, t, f"output {name.split('.', 1)[1]} is {self.signals[bad[0]]} (non-finite)"
+                                + (f": {msgs}" if msgs else ""))
+
+    def root_cause(self, failure: Failure, t: float) -> Failure:
+        """``failure`` of an FMU that was given a non-finite input by another FMU within the
+        same exchange (Gauss-Seidel) is that other FMU's: it produced the non-finite output."""
+        for i, v in enumerate(self.signals):
+            comp, var = self.columns[i].split(".", 1)
+            if comp != failure.component and not math.isfinite(v):
+                slave = self.index.get(comp)
+                msgs = slave.last_messages() if slave is not None else ""
+                return Failure(comp, t, f"output {var} is {v} (non-finite){': ' + msgs if msgs else ''}; "
+                                        f"then {failure}")
+        return failure
 
     def reset(self) -> Optional[Failure]:
         for s in self.slaves:

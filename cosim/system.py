@@ -468,8 +468,5 @@ def apply_overrides(system: System, overrides: dict[str, Any]) -> dict[str, dict
                     (float(value) if type_ == "Real" else int(value) if type_ == "Integer" else value)
             except (TypeError, ValueError):
                 raise SystemDescriptionError(f"{comp_name}.{name}: {value!r} is not a valid {type_}") from None
-            problem = out_of_bounds(var, v)
-            if problem:
-                raise SystemDescriptionError(f"{comp_name}.{name} {problem} ({key}={value})")
             params[comp_name][name] = ParameterValue(name, type_, v, "override")
     return params

@@ -232,16 +232,24 @@ def test_master_refuses_a_bad_archive_too(tmp_path, fmus):
     tally("2 bad files (archives)")
 
 
-@pytest.mark.parametrize("override,problem", [
-    ("Vehicle.M=nan", "Vehicle.M = nan is not a finite number"),
-    ("Vehicle.M=-3", "Vehicle.M = -3.0 is below the FMU's min 0"),
-    ("strategy=9", "= 9 is above the FMU's max 5"),
-    ("Track.maneuver=1.5", "'1.5' is not a valid Integer"),
-    ("Vehicle.nothing=1", "Vehicle has no parameter 'nothing'"),
+@pytest.mark.parametrize("override,status,problem", [
+    # refused by the FMU when set (before initialization): a failed run, status 1, nothing stepped
+    ("Vehicle.M=nan", 1, "Vehicle failed at t = 0 s: setting parameter M = nan failed"),
+    ("Vehicle.M=-3", 1, "parameter M = -3.0 is invalid: must be a finite number > 0 kg"),
+    ("strategy=9", 1, "parameter strategy = 9 is invalid: unknown strategy"),
+    # refused by the master before loading anything: status 2
+    ("Track.maneuver=1.5", 2, "'1.5' is not a valid Integer"),
+    ("Vehicle.nothing=1", 2, "Vehicle has no parameter 'nothing'"),
 ])
-def test_bad_override_is_one_line(override, problem, capsys, tmp_path, fmus):
-    status = cli.main(["run", "--set", override, "--out", str(tmp_path / "r"), "--quiet"])
+def test_bad_override_is_one_line(override, status, problem, capsys, tmp_path, fmus):
+    out = tmp_path / "r"
+    code = cli.main(["run", "--set", override, "--out", str(out), "--quiet"])
     err = capsys.readouterr().err
-    assert status == 2 and problem in err and len(err.strip().splitlines()) == 1, err
-    assert not (tmp_path / "r").exists()
+    assert code == status and problem in err and len(err.strip().splitlines()) == 1, err
+    if status == 2:
+        assert not out.exists()
+    else:
+        import json
+        summary = json.loads((out / "results.json").read_text())
+        assert summary["status"] == "failed" and summary["ticks_recorded"] == 0
     tally("2 bad overrides (CLI)")
