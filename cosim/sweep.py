@@ -286,8 +286,11 @@ def make_client(workers: int = 2, scheduler: Optional[str] = None):
             raise SweepError(f"cannot connect to the Dask scheduler at {scheduler}: {e}") from None
     if workers < 1:
         raise SweepError(f"--workers {workers}: at least 1")
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=40)
+    import warnings
+    with warnings.catch_warnings():  # "Port 8787 is already in use" (its HTTP health routes move on)
+        warnings.filterwarnings("ignore", message="Port .* is already in use")
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=40)
     return Client(cluster)
 
 
