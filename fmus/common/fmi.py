@@ -44,7 +44,7 @@ Check = Callable[[str, Any], None]
 #: instance and of the FMU (its name and resources folder, pythonfmu's descriptive fields).
 #: A state set into another instance (a deserialised state in a fresh instance) keeps the
 #: receiving instance's name and resources.
-_NOT_STATE = frozenset({"vars", "log_queue", "_meta", "instance_name", "resources", "visible",
+_NOT_STATE = frozenset({"vars", "log_queue", "_meta", "_real_inputs", "_real_getters", "instance_name", "resources", "visible",
                         "guid", "author", "license", "version", "copyright", "modelName",
                         "description", "default_experiment"})
 #: the key under which a state names the FMU class it belongs to (checked on set)
@@ -124,6 +124,8 @@ class Slave(Fmi2Slave):
         if module is not None:
             _PINNED_GLOBALS.append(vars(module))
         self._meta: dict[str, _Meta] = {}
+        self._real_inputs: dict[int, str] = {}  # value reference -> attribute, Real inputs
+        self._real_getters: Optional[dict] = None  # value reference -> getter, built on first use
         self.core = None
         self.failed: Optional[str] = None  # why initialization failed, if it did
         # parameters whose set was refused: initialization fails while any remain, so a
@@ -149,6 +151,7 @@ class Slave(Fmi2Slave):
         self.register_variable(Real(name, causality=Fmi2Causality.input,
                                     variability=Fmi2Variability.continuous,
                                     start=float(start), description=description))
+        self._real_inputs[len(self.vars) - 1] = name
 
     def output(self, name: str, unit: Optional[str], description: str, *,
                depends_on: Iterable[str] = (), getter=None) -> None:
@@ -239,7 +242,24 @@ class Slave(Fmi2Slave):
         return False
 
     def set_real(self, vrs, values):
-        self._set(vrs, values, Real)
+        # the per-step path: a master sets inputs at every communication point; an input
+        # takes any value here (it is checked when a step or an output uses it)
+        inputs = self._real_inputs
+        for vr, value in zip(vrs, values):
+            name = inputs.get(vr)
+            if name is None:
+                self._set((vr,), (value,), Real)
+            else:
+                setattr(self, name, value)
+
+    def get_real(self, vrs):
+        getters = self._real_getters
+        if getters is None:
+            getters = self._real_getters = {vr: v.getter for vr, v in self.vars.items() if isinstance(v, Real)}
+        try:
+            return [float(getters[vr]()) for vr in vrs]
+        except KeyError:  # not a Real: pythonfmu's own loop names the offending reference
+            return super().get_real(vrs)
 
     def set_integer(self, vrs, values):
         self._set(vrs, values, Integer)
