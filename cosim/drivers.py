@@ -22,11 +22,12 @@ from __future__ import annotations
 import csv
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import Optional, Sequence
 
 import attrs
+
+from .fileio import atomic_write
 
 STATES = ("beta", "psi_dot", "psi", "y", "delta", "delta_dot")
 WEIGHT_COLUMNS = tuple(f"Q_D_{s}" for s in STATES)
@@ -131,23 +132,13 @@ def drivers(path: Optional[str | os.PathLike] = None) -> dict[str, dict[str, flo
 
 def write_panel(path, drivers: Sequence[Driver]) -> Path:
     """Write drivers in the panel's format (atomically: temporary file, then ``os.replace``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=COLUMNS)
-            w.writeheader()
-            for d in drivers:
-                w.writerow(d.row())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    return path
+    def write(f):
+        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w.writeheader()
+        for d in drivers:
+            w.writerow(d.row())
+
+    return atomic_write(path, write)
 
 
 __all__ = ["Driver", "DriverError", "PanelError", "load_panel", "load_driver", "get_driver", "drivers", "write_panel", "STATES",

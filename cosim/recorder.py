@@ -9,12 +9,12 @@ JSON summary; both are written atomically (a temporary file in the same folder, 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
+
+from .fileio import atomic_write
 
 
 class Recorder:
@@ -53,21 +53,6 @@ class Recorder:
         return out
 
 
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def write_csv(path, recorder: Recorder) -> Path:
     path = Path(path)
     table = np.column_stack([recorder.time, recorder.data[: recorder.n]]) if recorder.n else \
@@ -77,13 +62,13 @@ def write_csv(path, recorder: Recorder) -> Path:
         f.write(",".join(["time"] + recorder.columns) + "\n")
         np.savetxt(f, table, delimiter=",", fmt="%.17g")
 
-    _atomic_write(path, write)
+    atomic_write(path, write)
     return path
 
 
 def write_json(path, summary: dict[str, Any]) -> Path:
     path = Path(path)
-    _atomic_write(path, lambda f: json.dump(_jsonable(summary), f, indent=2, sort_keys=False, allow_nan=False))
+    atomic_write(path, lambda f: json.dump(_jsonable(summary), f, indent=2, sort_keys=False, allow_nan=False))
     return path
 
 

@@ -29,13 +29,14 @@ import itertools
 import json
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Optional, Sequence
 
 import attrs
 import numpy as np
+
+from .fileio import atomic_write
 
 from fmus.common.transition import STRATEGIES
 
@@ -219,22 +220,8 @@ class Store:
             return {k: z[k] for k in z.files}
 
     def put(self, key: str, row: dict, traces: Mapping[str, np.ndarray]) -> None:
-        self._atomic(self.runs / f"{key}.npz", lambda f: np.savez_compressed(f, **traces), binary=True)
-        self._atomic(self.runs / f"{key}.json", lambda f: json.dump(row, f, allow_nan=True))
-
-    @staticmethod
-    def _atomic(path: Path, write, binary=False):
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb" if binary else "w") as f:
-                write(f)
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+        atomic_write(self.runs / f"{key}.npz", lambda f: np.savez_compressed(f, **traces), binary=True)
+        atomic_write(self.runs / f"{key}.json", lambda f: json.dump(row, f, allow_nan=True))
 
 
 # ------------------------------------------------------------------ the client side
@@ -393,8 +380,7 @@ def write_table(table: Sequence[Mapping], path) -> Path:
         w.writeheader()
         for row in table:
             w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
-    path.parent.mkdir(parents=True, exist_ok=True)
-    Store._atomic(path, write)
+    atomic_write(path, write)
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq
