@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from cosim import reference  # noqa: E402
-from cosim.master import GaussSeidel, Jacobi  # noqa: E402
+from cosim.master import GaussSeidel  # noqa: E402
 from cosim.recorder import Recorder  # noqa: E402
 from cosim.run import Runner  # noqa: E402
 

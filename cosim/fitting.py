@@ -37,7 +37,6 @@ and short records. See docs/study.md for the recovery figures.
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -204,7 +203,6 @@ def fit_driver(data: RunData | Sequence[RunData], game: Optional[GameData] = Non
     E = np.vstack([(d.x - d.x_ref)[s] for d, s in runs])
     T = np.concatenate([d.T_D[s] for d, s in runs])
     K_ls = np.linalg.lstsq(-E, T, rcond=None)[0]
-    cache: dict = {}
 
     def gains(qs, rtol=1e-11):
         """Driver gains (alpha = 1: the ADAS's weights are scaled to 0) for a batch of

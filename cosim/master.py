@@ -28,7 +28,7 @@ import shutil
 import tempfile
 import time as _time
 from collections import deque
-from ctypes import POINTER, byref, c_double, c_int, c_uint
+from ctypes import POINTER, c_double, c_int, c_uint
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -210,6 +210,18 @@ class Algorithm:
     def __init__(self, master: "Master"):
         self.m = master
 
+    def step_all(self, t: float) -> Optional[Failure]:
+        """``fmi2DoStep`` of every FMU over ``[t, t + h)``; the first failure, if any."""
+        h, s = self.m.h, None
+        try:
+            for s in self.m.slaves:
+                st = s.doStep(s.c, t, h, 1)
+                if st > 1:
+                    return s.check(st, f"fmi2DoStep(t = {t:.6g} s, h = {h:g} s)", t)
+        except Exception as e:
+            return raised(s, f"fmi2DoStep(t = {t:.6g} s, h = {h:g} s)", t, e)
+        return None
+
 
 def exchange_order(slaves: list[Slave], connections, index: dict[str, Slave]) -> list[Slave]:
     """Topological order of the direct-feedthrough graph (an FMU comes after the FMUs whose
@@ -279,7 +291,7 @@ class GaussSeidel(Algorithm):
 
     def run(self, n_steps: int, k0: int, observe, progress, stamps=None) -> tuple[int, Optional[Failure]]:
         m = self.m
-        h, h_ns, slaves, exchange = m.h, m.h_ns, m.slaves, self.exchange
+        h_ns, exchange, step_all = m.h_ns, self.exchange, self.step_all
         sig = m.signals
         clock = _time.perf_counter
         for k in range(k0, k0 + n_steps):
@@ -291,14 +303,9 @@ class GaussSeidel(Algorithm):
             if f is not None:
                 return k, f
             observe(k, sig)
-            try:
-                for s in slaves:
-                    st = s.doStep(s.c, t, h, 1)
-                    if st:
-                        if st > 1:
-                            return k + 1, s.check(st, f"fmi2DoStep(t = {t:.6g} s, h = {h:g} s)", t)
-            except Exception as e:
-                return k + 1, raised(s, f"fmi2DoStep(t = {t:.6g} s, h = {h:g} s)", t, e)
+            f = step_all(t)
+            if f is not None:
+                return k + 1, f
             if progress is not None and (k & 63) == 0:
                 progress(k)
         k = k0 + n_steps
@@ -366,7 +373,7 @@ class Jacobi(Algorithm):
 
     def run(self, n_steps: int, k0: int, observe, progress, stamps=None) -> tuple[int, Optional[Failure]]:
         m = self.m
-        h, h_ns, slaves = m.h, m.h_ns, m.slaves
+        h_ns, step_all = m.h_ns, self.step_all
         sig, set_all, get_all = m.signals, self._set_all, self._get_all
         clock = _time.perf_counter
         f = m.check_finite((k0 * h_ns) / 1e9)
@@ -380,13 +387,9 @@ class Jacobi(Algorithm):
             f = set_all(t)
             if f:
                 return k + 1, f
-            try:
-                for s in slaves:
-                    st = s.doStep(s.c, t, h, 1)
-                    if st > 1:
-                        return k + 1, s.check(st, f"fmi2DoStep(t = {t:.6g} s, h = {h:g} s)", t)
-            except Exception as e:
-                return k + 1, raised(s, f"fmi2DoStep(t = {t:.6g} s, h = {h:g} s)", t, e)
+            f = step_all(t)
+            if f:
+                return k + 1, f
             t1 = ((k + 1) * h_ns) / 1e9
             f = get_all(t1) or m.check_finite(t1)
             if f:

@@ -18,7 +18,6 @@ The standard deviation is the sample one (ddof = 1) over the drivers.
 from __future__ import annotations
 
 import csv
-import math
 from collections import defaultdict
 from pathlib import Path
 from typing import Optional, Sequence

@@ -22,8 +22,7 @@ import numpy as np
 from .errors import ParameterError
 from .fmi import Slave, check_range
 from .game import GameSolverError
-from .player import (PlayerCore, PlayerParams, Q_A_DEFAULT, Q_D_DEFAULT, SOLVER_MAPPING, SOLVERS,
-                     ZERO6)
+from .player import (PlayerCore, PlayerParams, Q_A_DEFAULT, Q_D_DEFAULT, SOLVER_MAPPING, SOLVERS)
 from .vehicle_data import N_STATES, STATE_DESCRIPTIONS, STATE_NAMES, STATE_UNITS, VehicleParams
 
 REFERENCES = (("y_ref", "m", "reference lateral position"),

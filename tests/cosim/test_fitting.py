@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from cosim.drivers import get_driver, load_panel
-from cosim.fitting import FitError, GameData, fit_driver, read_run, run_data, write_fit
+from cosim.fitting import FitError, GameData, fit_driver, read_run, run_data
 
 FULL_CONTROL = {"strategy": 0, "t_S": 0.0, "t_E": 0.01}
 

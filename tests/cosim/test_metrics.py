@@ -1,5 +1,4 @@
 """Metrics of SPEC.md section 7 against values computed by hand on small arrays."""
-import math
 
 import numpy as np
 import pytest

@@ -10,7 +10,6 @@ import csv
 import importlib.util
 import io
 import math
-import os
 import re
 import shutil
 import subprocess
