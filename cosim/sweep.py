@@ -69,10 +69,14 @@ class RunSpec:
         return attrs.asdict(self)
 
 
-def run_key(overrides: Mapping[str, Any], ordering: str = "gauss-seidel", system: Optional[str] = None) -> str:
-    """Deterministic name of a run: a hash of its overrides, ordering and system."""
+def run_key(overrides: Mapping[str, Any], ordering: str = "gauss-seidel", system: Optional[str] = None,
+            fingerprint: str = "") -> str:
+    """Deterministic name of a run: a hash of its overrides, ordering, system and the system's
+    fingerprint (:meth:`cosim.system.System.fingerprint`: the FMUs' GUIDs, parameter values,
+    connections), so results stored by another build of the FMUs are never reused."""
     text = json.dumps({"overrides": {k: overrides[k] for k in sorted(overrides)}, "ordering": ordering,
-                       "system": system or "default"}, sort_keys=True, default=str)
+                       "system": system or "default", "fingerprint": fingerprint},
+                      sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
@@ -118,13 +122,15 @@ class Sweep:
         names = list(load_panel(self.panel)) if self.drivers is None else list(self.drivers)
         drivers = {n: get_driver(n, self.panel) for n in names}
         grid_names = list(self.grid)
+        from .system import load_system
+        fingerprint = load_system(self.system).fingerprint()
         out = []
         for d, m, s, values in itertools.product(names, maneuvers, strategies,
                                                  itertools.product(*(self.grid[g] for g in grid_names))):
             grid = dict(zip(grid_names, values))
             overrides = {**drivers[d].overrides(), "strategy": STRATEGIES.index(s),
                          "Track.maneuver": MANEUVERS[m], **grid}
-            out.append(RunSpec(run_key(overrides, self.ordering, self.system), s, m, d, grid, overrides,
+            out.append(RunSpec(run_key(overrides, self.ordering, self.system, fingerprint), s, m, d, grid, overrides,
                                self.ordering, self.system))
         keys = [r.key for r in out]
         if len(set(keys)) != len(keys):

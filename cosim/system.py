@@ -17,6 +17,7 @@ repository's ``build/out/`` (where ``build/build_fmus.py`` writes the FMUs).
 """
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import stat
@@ -112,6 +113,22 @@ class System:
 
     def parameter(self, component: str, name: str):
         return self.components[component].parameters[name].value
+
+    def fingerprint(self) -> str:
+        """A digest of what a run of this system computes with: every component's FMU (its
+        GUID, which the build derives from the FMU's content), parameter values, the
+        connections and the time grid. Stored results are valid while it stays the same."""
+        if not self.validated:
+            self.validate()
+        h = hashlib.sha256(f"{self.step_ns}|{self.start_time!r}|{self.stop_time!r}".encode())
+        for name in sorted(self.components):
+            c = self.components[name]
+            h.update(f"|{name}|{c.model_description.guid}".encode())
+            for p in sorted(c.parameters):
+                h.update(f"|{p}={c.parameters[p].value!r}".encode())
+        for conn in sorted((c.source, c.target) for c in self.connections):
+            h.update(f"|{conn[0]}>{conn[1]}".encode())
+        return h.hexdigest()[:16]
 
 
 # ---------------------------------------------------------------------------- parsing

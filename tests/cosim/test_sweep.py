@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from cosim.system import load_system
 from cosim.sweep import Store, Sweep, execute, parse_grid, read_table, run_key, run_sweep
 
 SMALL = dict(strategies=("step", "adaptive"), maneuvers=("DLC",), drivers=("d01", "d10"))
@@ -68,10 +69,25 @@ def test_sweep_spec_keys_and_grid():
     assert len(runs) == 120 and len({r.key for r in runs}) == 120
     assert Sweep().runs()[7].key == runs[7].key  # deterministic
     r = runs[0]
-    assert r.key == run_key(r.overrides)
+    assert r.key == run_key(r.overrides, fingerprint=load_system().fingerprint())
     grid = parse_grid(["Arbiter.k1=0.25,0.5", "t_E=7,8"])
     assert grid == {"Arbiter.k1": [0.25, 0.5], "t_E": [7, 8]}
     assert len(Sweep(**SMALL, grid=grid).runs()) == 16
+
+
+def test_stored_results_are_not_reused_across_builds_or_systems():
+    """The run key holds the system's fingerprint: another FMU build (GUID) or another
+    parameter value in the .ssd/.ssv gives other keys, so a resumed sweep recomputes."""
+    system = load_system()
+    base = system.fingerprint()
+    assert load_system().fingerprint() == base
+    system.components["Vehicle"].parameters["M"].value = 1700.0
+    assert system.fingerprint() != base
+    system = load_system()
+    system.components["Track"].model_description.guid = "another-build"
+    assert system.fingerprint() != base
+    overrides = Sweep().runs()[0].overrides
+    assert run_key(overrides, fingerprint=base) != run_key(overrides, fingerprint=system.fingerprint())
 
 
 @pytest.mark.slow
