@@ -171,7 +171,7 @@ def cmd_run(args) -> int:
         print(f"results: {csv} {js}")
     if not result.ok:
         print(f"takeover: error: {result.failure}", file=sys.stderr)
-        return 1
+        return 130 if result.failure.component == "master" and "KeyboardInterrupt" in result.failure.reason else 1
     return 0
 
 

@@ -97,7 +97,12 @@ class Runner:
         if failure is None:
             prog = None if progress is None else (lambda k: progress((k - k0) / max(n_steps, 1)))
             stamps = np.empty(n_steps + 1) if timed else None
-            _, failure = algo.run(n_steps, k0, rec.observe, prog, stamps)
+            try:
+                _, failure = algo.run(n_steps, k0, rec.observe, prog, stamps)
+            except KeyboardInterrupt:
+                # Ctrl-C: stop like a failure, so what was recorded is kept (and written)
+                t_last = float(rec.time[rec.n - 1]) if rec.n else self.system.start_time
+                failure = Failure("master", t_last, "interrupted by the user (KeyboardInterrupt)")
             if timed:
                 step_times = np.diff(stamps) if failure is None else None
         wall = time.perf_counter() - t_start

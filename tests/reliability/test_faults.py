@@ -182,3 +182,22 @@ def test_cli_failure_leaves_readable_results(tmp_path, fmus):
     assert rows[0][0] == "time" and abs(float(rows[-1][0]) - 0.4) <= H + 1e-9
     assert json.loads((out / "results.json").read_text())["status"] == "failed"
     tally("3 faults injected inside an FMU (CLI child process)")
+
+
+def test_interrupt_mid_run_keeps_what_was_recorded(runner, tmp_path):
+    """Ctrl-C during a run (a KeyboardInterrupt from the progress callback, at tick 128)
+    ends the run like a failure: the rows recorded so far are on disk and readable, and the
+    summary says the run was interrupted and when."""
+    calls = []
+
+    def progress(fraction):
+        calls.append(fraction)
+        if len(calls) == 3:  # called every 64 ticks: ticks 0, 64, 128
+            raise KeyboardInterrupt
+
+    result = runner.run({"strategy": 5}, progress=progress)
+    assert not result.ok and "KeyboardInterrupt" in result.failure.reason
+    assert result.record.n == 129  # ticks 0 ... 128 were recorded before the interrupt
+    assert check_on_disk(result, tmp_path, 1.28, "master") == 129
+    again = runner.run({"strategy": 5})  # the runner goes on after an interrupt
+    assert again.ok and np.array_equal(again.record.data[:129], result.record.data[:129])
