@@ -190,6 +190,23 @@ def execute(task: dict) -> dict:
     return {"row": row, "traces": traces, "pid": os.getpid()}
 
 
+def execute_chunk(tasks: Sequence[dict]) -> list[dict]:
+    """Run several :class:`RunSpec` tasks (one driver and maneuver) one after the other."""
+    return [execute(task) for task in tasks]
+
+
+def chunks(specs: Sequence[RunSpec], size: int) -> list[list[RunSpec]]:
+    """The runs grouped by driver and maneuver (the sweep's order kept), at most ``size`` each.
+
+    One task per run cost the client's process (the scheduler of a LocalCluster lives there)
+    about 15 ms of CPU a run, taken from the workers on a 2-core machine; a chunk of runs of
+    one driver also keeps that driver's game, and its gain map, on one worker."""
+    groups: dict[tuple, list[RunSpec]] = {}
+    for s in specs:
+        groups.setdefault((s.driver, s.maneuver), []).append(s)
+    return [g[i:i + size] for g in groups.values() for i in range(0, len(g), size)]
+
+
 def worker_peak_rss_mb() -> float:
     """Peak resident memory of this process [MB] (for ``client.run``)."""
     import resource
@@ -309,8 +326,14 @@ def driver_homes(specs: Sequence[RunSpec], workers: Sequence[str]) -> dict[str, 
 
 
 def run_sweep(sweep: Sweep, out, *, workers: int = 2, scheduler: Optional[str] = None, client=None,
-              retries: int = 2, progress: bool = True, on_result: Optional[Callable] = None) -> SweepOutcome:
-    """Run the runs of ``sweep`` not yet in ``out``; write ``out/table.csv``; the outcome."""
+              retries: int = 2, progress: bool = True, on_result: Optional[Callable] = None,
+              chunk_size: int = 6) -> SweepOutcome:
+    """Run the runs of ``sweep`` not yet in ``out``; write ``out/table.csv``; the outcome.
+
+    Runs go to the workers in chunks of up to ``chunk_size`` runs of one driver and maneuver
+    (:func:`chunks`); each finished run is stored as soon as its chunk returns, so an
+    interrupted sweep loses at most the chunks under way, and a retried chunk (a lost
+    worker) stores nothing twice."""
     from distributed import as_completed
 
     t0 = time.perf_counter()
@@ -320,27 +343,34 @@ def run_sweep(sweep: Sweep, out, *, workers: int = 2, scheduler: Optional[str] =
     todo = [s for s in specs if s.key not in done]
     errors: list = []
     rss: dict = {}
+    futures: list = []
     if todo:
         own = client is None
         client = make_client(workers, scheduler) if own else client
         try:
             home = driver_homes(todo, list(client.scheduler_info()["workers"]))
-            futures = [client.submit(execute, s.as_task(), key=f"takeover-run-{s.key}", pure=False,
-                                     retries=retries, workers=home.get(s.driver),
-                                     allow_other_workers=s.driver in home) for s in todo]
+            groups = {}
+            for group in chunks(todo, chunk_size):
+                key = "takeover-runs-" + hashlib.sha256("".join(s.key for s in group).encode()).hexdigest()[:20]
+                fut = client.submit(execute_chunk, [s.as_task() for s in group], key=key, pure=False,
+                                    retries=retries, workers=home.get(group[0].driver),
+                                    allow_other_workers=group[0].driver in home)
+                groups[fut.key] = group
+                futures.append(fut)
             bar = TextBar(len(specs), enabled=progress)
             bar.n = len(specs) - len(todo)
             try:
                 for fut in as_completed(futures):
                     try:
-                        res = fut.result()
-                    except Exception as e:  # noqa: BLE001 - a run lost beyond its retries
-                        errors.append((fut.key, f"{type(e).__name__}: {e}"))
-                    else:
+                        results = fut.result()
+                    except Exception as e:  # noqa: BLE001 - runs lost beyond their retries
+                        errors.extend((s.key, f"{type(e).__name__}: {e}") for s in groups[fut.key])
+                        results = []
+                    for res in results:
                         store.put(res["row"]["key"], res["row"], res["traces"])
                         if on_result is not None:
                             on_result(res)
-                    bar.update()
+                    bar.update(len(groups[fut.key]))
             except KeyboardInterrupt:
                 for f in futures:
                     f.cancel()

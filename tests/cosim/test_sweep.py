@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from cosim.system import load_system
-from cosim.sweep import Store, Sweep, execute, parse_grid, read_table, run_key, run_sweep
+from cosim.sweep import Store, Sweep, chunks, execute, parse_grid, read_table, run_key, run_sweep
 
 SMALL = dict(strategies=("step", "adaptive"), maneuvers=("DLC",), drivers=("d01", "d10"))
 
@@ -73,6 +73,17 @@ def test_sweep_spec_keys_and_grid():
     grid = parse_grid(["Arbiter.k1=0.25,0.5", "t_E=7,8"])
     assert grid == {"Arbiter.k1": [0.25, 0.5], "t_E": [7, 8]}
     assert len(Sweep(**SMALL, grid=grid).runs()) == 16
+
+
+def test_chunks_hold_each_run_once_one_driver_and_maneuver_each():
+    runs = Sweep().runs()
+    for size in (1, 4, 6, 50):
+        groups = chunks(runs, size)
+        flat = [r.key for g in groups for r in g]
+        assert sorted(flat) == sorted(r.key for r in runs) and len(flat) == len(set(flat))
+        assert all(1 <= len(g) <= size for g in groups)
+        assert all(len({(r.driver, r.maneuver) for r in g}) == 1 for g in groups)
+    assert len(chunks(runs, 6)) == 20  # 10 drivers x 2 maneuvers, 6 strategies each
 
 
 def test_stored_results_are_not_reused_across_builds_or_systems():
