@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import math
 
+from fmus.common.clock import TickClock
 from fmus.common.errors import ParameterError
 from fmus.common.fmi import Slave, check_range
-from fmus.common.transition import (STRATEGIES, STRATEGY_MAPPING, TickClock, TransitionParams,
+from fmus.common.transition import (STRATEGIES, STRATEGY_MAPPING, TransitionParams,
                                     alpha_of, strategy_index)
 
 _finite = check_range()

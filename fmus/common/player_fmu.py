@@ -19,6 +19,7 @@ import sys
 
 import numpy as np
 
+from .clock import TickClock
 from .errors import ParameterError
 from .fmi import Slave, check_range
 from .game import GameSolverError
@@ -109,7 +110,6 @@ class PlayerSlave(Slave):
         self.input("alpha", 0.0, "1", "driver's control authority in [0, 1] (not used with solver = 2)")
         self.output(self.OUTPUT, "N.m", f"{self.WHO}'s torque on the steering wheel, "
                     f"-K_{self.ROLE} (x - x_ref)", depends_on=INPUTS, getter=self._torque)
-        from .transition import TickClock
         self.clock = TickClock(0.0)
         self._cached = None  # the torque for the current inputs and time, once computed
 

@@ -2,13 +2,13 @@
 
 The outputs are the reference at the FMU's current time: the start time right after
 initialization, then the end of the last doStep (kept on integer ticks, see
-:class:`fmus.common.transition.TickClock`).
+:class:`fmus.common.clock.TickClock`).
 """
 from __future__ import annotations
 
 from fmus.common.errors import ParameterError
 from fmus.common.fmi import Slave, check_range
-from fmus.common.transition import TickClock
+from fmus.common.clock import TickClock
 from fmus.track.reference import (AXIS_MAPPING, MANEUVER_MAPPING, PROFILE_MAPPING, Reference,
                                   ReferenceParams)
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fmus.common.clock import TickClock
 from fmus.common.fmi import Slave, check_range
 from fmus.common.vehicle_data import STATE_DESCRIPTIONS, STATE_NAMES, STATE_UNITS, VehicleParams
 from fmus.vehicle.model import VehicleModel
@@ -35,9 +36,12 @@ class Vehicle(Slave):
             self.output(name, unit, desc)
         self.output("s", "m", "longitudinal distance travelled, v t (small-angle model)")
         self.output("a_y", "m/s2", "lateral acceleration v (beta_dot + psi_dot)")
-        self._t_end = 0.0
+        self.clock = TickClock(0.0)
         self.core = None
         self.make_outputs_from(VehicleModel(defaults))
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.clock.reset(start_time)
 
     def make_core(self):
         params = VehicleParams(**{name: float(getattr(self, name)) for name in VehicleParams.FIELDS})
@@ -45,14 +49,14 @@ class Vehicle(Slave):
         return VehicleModel(params, x0)
 
     def make_outputs_from(self, model: VehicleModel) -> None:
-        for name, value in zip(STATE_NAMES, model.x):
-            setattr(self, name, float(value))
+        for name, value in zip(STATE_NAMES, model.x.tolist()):
+            setattr(self, name, value)
         self.a_y = model.lateral_acceleration()
 
     def publish(self) -> None:
         self.make_outputs_from(self.core)
-        self.s = self.core.params.v * self._t_end
+        self.s = self.core.params.v * self.clock.time
 
     def step(self, t: float, h: float) -> None:
         self.core.step(h, self.T_D, self.T_A)
-        self._t_end = t + h
+        self.clock.advance(t, h)

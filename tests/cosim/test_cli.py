@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from conftest import ROOT, mock_ssd, run_cli
+from mockfmu import ROOT, run_cli
 from cosim.recorder import read_csv
 
 

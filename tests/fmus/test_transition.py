@@ -6,8 +6,9 @@ import math
 import numpy as np
 import pytest
 
+from fmus.common.clock import TickClock
 from fmus.common.errors import ParameterError
-from fmus.common.transition import (STRATEGIES, TickClock, TransitionParams, alpha_array, alpha_of,
+from fmus.common.transition import (STRATEGIES, TransitionParams, alpha_array, alpha_of,
                                     is_schedulable, strategy_index)
 
 T_S, T_E = 3.0, 8.0

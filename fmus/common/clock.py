@@ -1,0 +1,39 @@
+"""The time of an FMU on an integer grid of ticks (used by every facade that needs its time)."""
+from __future__ import annotations
+
+
+class TickClock:
+    """The time of an FMU as ``base + n * h`` on integer ticks, so a 10 ms grid never drifts.
+
+    :meth:`advance` takes what ``doStep`` reports. While the master keeps the step size and
+    steps from where the FMU is (within a relative 1e-9), the tick count ``n`` grows and the
+    time is recomputed as ``base + n * h``, never accumulated (``300 * 0.01 == 3.0`` exactly,
+    where a sum of 300 steps of 0.01 is not). A new step size or a jump restarts the count
+    at ``current_time``.
+    """
+
+    __slots__ = ("base", "h", "n")
+
+    def __init__(self, start: float = 0.0):
+        self.reset(start)
+
+    def reset(self, start: float) -> None:
+        self.base, self.h, self.n = float(start), 0.0, 0
+
+    @property
+    def time(self) -> float:
+        return self.base + self.n * self.h if self.n else self.base
+
+    def advance(self, current_time: float, step_size: float) -> float:
+        now = self.time
+        if not (self.n and step_size == self.h
+                and abs(current_time - now) <= 1e-9 * max(1.0, abs(now))):
+            self.base, self.h, self.n = float(current_time), float(step_size), 0
+        self.n += 1
+        return self.time
+
+    def __getstate__(self):
+        return (self.base, self.h, self.n)
+
+    def __setstate__(self, state):
+        self.base, self.h, self.n = state
