@@ -145,6 +145,15 @@ class Slave:
         self.in_src = np.zeros(self.n_in, dtype=np.intp)  # index into signals, set by the Master
         self.out_ptr = None  # pointer into signals, set by the Master
 
+    def push(self, signals: np.ndarray) -> int:
+        """Gather this FMU's inputs from the signal vector and ``fmi2SetReal`` them; the status."""
+        np.take(signals, self.in_src, out=self.in_np)
+        return self.setReal(self.c, self.in_vr, self.n_in, self.in_buf)
+
+    def pull(self) -> int:
+        """``fmi2GetReal`` of this FMU's outputs straight into the signal vector; the status."""
+        return self.getReal(self.c, self.out_vr, self.n_out, self.out_ptr)
+
     def last_messages(self, n: int = 3) -> str:
         # the first line of each (a message may carry a traceback after it): a Failure is one line
         msgs = [m.strip().splitlines()[0] for m in self.messages if m.strip() and not m.startswith("[OK]")]
@@ -272,17 +281,15 @@ class GaussSeidel(Algorithm):
         try:
             for s in self.m.order:
                 if s.feedthrough and s.n_in:
-                    np.take(sig, s.in_src, out=s.in_np)
-                    st = s.setReal(s.c, s.in_vr, s.n_in, s.in_buf)
+                    st = s.push(sig)
                     if st > 1:
                         return s.check(st, "fmi2SetReal", t)
                 if s.n_out:
-                    st = s.getReal(s.c, s.out_vr, s.n_out, s.out_ptr)
+                    st = s.pull()
                     if st > 1:
                         return s.check(st, "fmi2GetReal", t)
             for s in self.m.plain_with_inputs:
-                np.take(sig, s.in_src, out=s.in_np)
-                st = s.setReal(s.c, s.in_vr, s.n_in, s.in_buf)
+                st = s.push(sig)
                 if st > 1:
                     return s.check(st, "fmi2SetReal", t)
         except Exception as e:
@@ -336,8 +343,7 @@ class Jacobi(Algorithm):
         s = None
         try:
             for s in self.m.with_inputs:
-                np.take(sig, s.in_src, out=s.in_np)
-                st = s.setReal(s.c, s.in_vr, s.n_in, s.in_buf)
+                st = s.push(sig)
                 if st > 1:
                     return s.check(st, "fmi2SetReal", t)
         except Exception as e:
@@ -349,7 +355,7 @@ class Jacobi(Algorithm):
         try:
             for s in self.m.slaves:
                 if s.n_out:
-                    st = s.getReal(s.c, s.out_vr, s.n_out, s.out_ptr)
+                    st = s.pull()
                     if st > 1:
                         return s.check(st, "fmi2GetReal", t)
         except Exception as e:
