@@ -15,7 +15,6 @@ the vehicle, whose own doStep then refuses it).
 from __future__ import annotations
 
 import math
-import sys
 
 import numpy as np
 
@@ -35,16 +34,6 @@ _finite = check_range()
 _weight = check_range(0.0)
 _positive = check_range(0.0, lo_open=True)
 _horizon = check_range(0.0, 600.0, lo_open=True, unit="s")
-
-
-#: Strong references to the facade modules' globals, one per instance. pythonfmu 0.7's
-#: ``findClass`` (PySlaveInstance.cpp) ``Py_DECREF``s the *borrowed* dict of the slave
-#: module at every fmi2Instantiate, before the instance is created. The dict is then freed
-#: once its references run out (they are the module and the functions defined in it): the
-#: next instantiation in the process finds "module has no attribute 'AdasPlayer'" or
-#: crashes. Each facade defines a method (one persistent reference, the cushion for the
-#: first release) and every instance gives one reference back here.
-_PINNED_GLOBALS: list = []
 
 
 def _check_vehicle_datum(name, value):
@@ -70,9 +59,6 @@ class PlayerSlave(Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        module = sys.modules.get(type(self).__module__)
-        if module is not None:
-            _PINNED_GLOBALS.append(vars(module))
         vehicle = VehicleParams()
         for name, (unit, desc, _) in VehicleParams.FIELDS.items():
             self.parameter(name, float(getattr(vehicle, name)), unit, desc, check=_check_vehicle_datum,
