@@ -5,6 +5,8 @@ its value references by name and keeps every message the FMU logged.
 """
 from __future__ import annotations
 
+import functools
+import importlib.util
 import shutil
 import tempfile
 from pathlib import Path
@@ -13,6 +15,18 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy import calloc, free
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@functools.lru_cache(maxsize=None)
+def build_module():
+    """``build/build_fmus.py`` as a module (it is a script, not a package)."""
+    spec = importlib.util.spec_from_file_location("build_fmus", ROOT / "build" / "build_fmus.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
 
 STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
 

@@ -1,7 +1,6 @@
 """The Arbiter FMU alone, through fmpy, against SPEC.md section 5 written out here."""
 from __future__ import annotations
 
-import importlib.util
 import math
 from pathlib import Path
 
@@ -37,12 +36,8 @@ def expected(strategy, t, t_S=3.0, t_E=8.0, k=10.0, lam=3.0, k1=0.5, k2=2.0, e_y
 
 
 @pytest.fixture(scope="module")
-def arbiter_fmu() -> Path:
-    spec = importlib.util.spec_from_file_location("build_fmus", ROOT / "build" / "build_fmus.py")
-    build = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(build)
-    (path,) = build.build_all(only=["arbiter"], quiet=True)
-    return path
+def arbiter_fmu(built_fmus) -> Path:
+    return built_fmus["Arbiter"]
 
 
 @pytest.fixture

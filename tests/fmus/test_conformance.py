@@ -11,7 +11,6 @@
 """
 from __future__ import annotations
 
-import importlib.util
 import math
 import subprocess
 import sys
@@ -25,7 +24,7 @@ from fmpy.validation import validate_fmu
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests"))
-from harness import open_fmu  # noqa: E402
+from harness import build_module, open_fmu  # noqa: E402
 
 MODELS = ("Vehicle", "Track", "Arbiter", "AdasPlayer", "DriverPlayer")
 FOLDERS = {"Vehicle": "vehicle", "Track": "track", "Arbiter": "arbiter", "AdasPlayer": "adas_player",
@@ -54,16 +53,9 @@ BASE_INPUTS = {
 }
 
 
-def _load_build():
-    spec = importlib.util.spec_from_file_location("build_fmus_conformance", ROOT / "build" / "build_fmus.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.fixture(scope="module")
 def build():
-    return _load_build()
+    return build_module()
 
 
 @pytest.fixture(scope="module")

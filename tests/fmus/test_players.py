@@ -6,7 +6,6 @@ solve_continuous_are where one player is silent.
 """
 from __future__ import annotations
 
-import importlib.util
 import math
 from pathlib import Path
 
@@ -26,11 +25,8 @@ PLAYERS = {"AdasPlayer": "T_A", "DriverPlayer": "T_D"}
 
 
 @pytest.fixture(scope="session")
-def player_fmus() -> dict[str, Path]:
-    spec = importlib.util.spec_from_file_location("build_fmus", ROOT / "build" / "build_fmus.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return {p.stem: p for p in module.build_all(only=["adas_player", "driver_player"], quiet=True)}
+def player_fmus(built_fmus) -> dict[str, Path]:
+    return {name: built_fmus[name] for name in ("AdasPlayer", "DriverPlayer")}
 
 
 @pytest.fixture(params=sorted(PLAYERS))

@@ -2,7 +2,6 @@
 numerical differentiation of y_ref."""
 from __future__ import annotations
 
-import importlib.util
 import math
 from pathlib import Path
 
@@ -21,12 +20,8 @@ OUTPUTS = ("y_ref", "psi_ref", "psi_dot_ref")
 
 
 @pytest.fixture(scope="module")
-def track_fmu() -> Path:
-    spec = importlib.util.spec_from_file_location("build_fmus", ROOT / "build" / "build_fmus.py")
-    build = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(build)
-    (path,) = build.build_all(only=["track"], quiet=True)
-    return path
+def track_fmu(built_fmus) -> Path:
+    return built_fmus["Track"]
 
 
 def run(track_fmu, n=1001, h=H, start_time=0.0, **params):

@@ -11,7 +11,6 @@ import importlib.util
 import io
 import math
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -22,7 +21,6 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 
 ROOT = Path(__file__).resolve().parents[2]
-HOST_C = Path(__file__).resolve().parent / "host.c"
 sys.path.insert(0, str(ROOT / "tests"))
 from harness import open_fmu  # noqa: E402
 
@@ -47,16 +45,6 @@ def vehicle_fmu() -> Path:
 @pytest.fixture(scope="module")
 def vehicle_dir(vehicle_fmu, tmp_path_factory) -> Path:
     return Path(extract(str(vehicle_fmu), unzipdir=str(tmp_path_factory.mktemp("vehicle_fmu"))))
-
-
-@pytest.fixture(scope="module")
-def host(tmp_path_factory) -> Path:
-    if shutil.which("gcc") is None:
-        pytest.skip("gcc is needed to compile the native test host")
-    exe = tmp_path_factory.mktemp("host") / "host"
-    subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-I",
-                    str(ROOT / "build" / "native"), "-o", str(exe), str(HOST_C), "-ldl"], check=True)
-    return exe
 
 
 @pytest.fixture

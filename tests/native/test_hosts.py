@@ -14,7 +14,6 @@ import csv
 import io
 import math
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -24,7 +23,6 @@ import pytest
 from fmpy import extract, read_model_description
 
 ROOT = Path(__file__).resolve().parents[2]
-HOST_C = Path(__file__).resolve().parent / "host.c"
 sys.path.insert(0, str(ROOT / "tests"))
 from harness import open_fmu  # noqa: E402
 
@@ -53,16 +51,6 @@ CASES = {
 }
 MAIN_OUTPUT = {"Vehicle": "y", "Track": "y_ref", "Arbiter": "alpha", "AdasPlayer": "T_A",
                "DriverPlayer": "T_D"}
-
-
-@pytest.fixture(scope="module")
-def host(tmp_path_factory) -> Path:
-    if shutil.which("gcc") is None:
-        pytest.skip("gcc is needed to compile the native test host")
-    exe = tmp_path_factory.mktemp("host") / "host"
-    subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-I",
-                    str(ROOT / "build" / "native"), "-o", str(exe), str(HOST_C), "-ldl"], check=True)
-    return exe
 
 
 def _table(md, name):

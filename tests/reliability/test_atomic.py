@@ -5,7 +5,6 @@ written after the CSV, and says how many ticks the CSV holds."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
