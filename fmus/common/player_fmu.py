@@ -144,7 +144,8 @@ class PlayerSlave(Slave):
         return x, x_ref, alpha
 
     def step(self, t: float, h: float) -> None:
-        self._inputs()  # a bad input fails the step, naming it
+        if self._cached is None:  # (a torque computed for these inputs has checked them)
+            self._inputs()  # a bad input fails the step, naming it
         self.clock.advance(t, h)
         self._cached = None
 

@@ -33,6 +33,8 @@ class VehicleModel:
     def __init__(self, params: VehicleParams, x0=None):
         self.params = params.validate()
         self.A, self.B = params.matrices()
+        # a_y = v (beta_dot + psi_dot) = v (A[0] + e_psi_dot) x: one dot product per read
+        self._a_y_row = params.v * (self.A[0] + np.eye(N_STATES)[1])
         self._discrete: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         x0 = np.zeros(N_STATES) if x0 is None else np.asarray(x0, dtype=float)
         if x0.shape != (N_STATES,):
@@ -66,5 +68,4 @@ class VehicleModel:
 
     def lateral_acceleration(self) -> float:
         """``a_y = v (beta_dot + psi_dot)`` [m/s^2]; depends on the state only (not the torque)."""
-        x = self.x
-        return self.params.v * (float(self.A[0] @ x) + x[1])
+        return float(self._a_y_row @ self.x)
