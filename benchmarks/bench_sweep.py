@@ -26,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def one(workers: int) -> tuple[float, list[float], str]:
+def one(workers: int) -> tuple[float, list[float], float]:
     with tempfile.TemporaryDirectory(prefix="bench-sweep-") as tmp:
         t0 = time.perf_counter()
         proc = subprocess.run([sys.executable, "-m", "cosim", "sweep", "--out", tmp, "--workers", str(workers),
@@ -36,7 +36,8 @@ def one(workers: int) -> tuple[float, list[float], str]:
         sys.exit(f"bench_sweep: the sweep failed:\n{proc.stdout}\n{proc.stderr}")
     m = re.search(r"worker peak RSS: (.*)", proc.stdout)
     rss = [float(x) for x in re.findall(r"([\d.]+) MB", m.group(1))] if m else []
-    return wall, rss, proc.stdout
+    m = re.search(r"\(the runs ([\d.]+) s\)", proc.stdout)
+    return wall, rss, float(m.group(1)) if m else float("nan")
 
 
 def gain_map_cache_built() -> str:
@@ -55,16 +56,23 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=1, help="measurements per worker count (median)")
     args = ap.parse_args(argv)
     print(f"gain-map cache (fmus/common/game.py _GAIN_MAPS) in the built FMUs: {gain_map_cache_built()}")
-    res = {}
+    res, phase = {}, {}
+    # interleaved (2, 1, 2, 1, ...): the machine's drift (a shared VM) hits both alike
+    measured: dict[int, list] = {2: [], 1: []}
+    for _ in range(args.repeat):
+        for workers in (2, 1):
+            measured[workers].append(one(workers))
     for workers in (2, 1):
-        runs = [one(workers) for _ in range(args.repeat)]
+        runs = measured[workers]
         walls = [r[0] for r in runs]
         res[workers] = statistics.median(walls)
+        phase[workers] = statistics.median(r[2] for r in runs)
         rss = runs[-1][1]
         print(f"{workers} worker(s): 120 runs in {res[workers]:.1f} s wall incl. start-up "
-              f"(all: {', '.join(f'{w:.1f}' for w in walls)} s); worker peak RSS "
-              f"{', '.join(f'{x:.0f}' for x in rss)} MB")
-    print(f"speed-up 2 workers / 1 worker: {res[1] / res[2]:.2f}x")
+              f"(all: {', '.join(f'{w:.1f}' for w in walls)} s; the runs alone {phase[workers]:.1f} s: "
+              f"first task submitted to last result); worker peak RSS {', '.join(f'{x:.0f}' for x in rss)} MB")
+    print(f"speed-up 2 workers / 1 worker: {res[1] / res[2]:.2f}x incl. start-up "
+          f"(interpreter, cluster, FMU loading: about 2 s of each), {phase[1] / phase[2]:.2f}x for the runs alone")
     print(f"targets: 2 workers <= 20 s: {'met' if res[2] <= 20 else 'NOT met'}; speed-up >= 1.8: "
           f"{'met' if res[1] / res[2] >= 1.8 else 'NOT met'}")
     return 0

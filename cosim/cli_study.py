@@ -48,7 +48,7 @@ def cmd_sweep(args) -> int:
     outcome = run_sweep(sweep, args.out, workers=args.workers, scheduler=args.scheduler,
                         retries=args.retries, progress=not args.quiet)
     print(f"{outcome.ran} runs made, {outcome.skipped} already finished, {len(outcome.errors)} lost, "
-          f"{outcome.wall:.1f} s; table: {outcome.table_path}")
+          f"{outcome.wall:.1f} s (the runs {outcome.runs_wall:.1f} s); table: {outcome.table_path}")
     if outcome.worker_rss_mb:
         print("worker peak RSS: " + ", ".join(f"{v:.0f} MB" for v in outcome.worker_rss_mb.values()))
     failed = [r for r in outcome.table if not r.get("ok", True)]

@@ -283,6 +283,7 @@ class SweepOutcome:
     wall: float
     worker_rss_mb: dict  #: worker address -> peak RSS [MB]
     table_path: Optional[Path] = None
+    runs_wall: float = 0.0  #: from the first task submitted to the last result [s]
 
 
 def make_client(workers: int = 2, scheduler: Optional[str] = None):
@@ -344,10 +345,12 @@ def run_sweep(sweep: Sweep, out, *, workers: int = 2, scheduler: Optional[str] =
     errors: list = []
     rss: dict = {}
     futures: list = []
+    runs_wall = 0.0
     if todo:
         own = client is None
         client = make_client(workers, scheduler) if own else client
         try:
+            t_submit = time.perf_counter()
             home = driver_homes(todo, list(client.scheduler_info()["workers"]))
             groups = {}
             for group in chunks(todo, chunk_size):
@@ -371,6 +374,7 @@ def run_sweep(sweep: Sweep, out, *, workers: int = 2, scheduler: Optional[str] =
                         if on_result is not None:
                             on_result(res)
                     bar.update(len(groups[fut.key]))
+                runs_wall = time.perf_counter() - t_submit
             except KeyboardInterrupt:
                 for f in futures:
                     f.cancel()
@@ -388,7 +392,7 @@ def run_sweep(sweep: Sweep, out, *, workers: int = 2, scheduler: Optional[str] =
     table = collect(store, specs)
     path = write_table(table, Path(out) / "table.csv")
     return SweepOutcome(table, len(todo) - len(errors), len(specs) - len(todo), errors,
-                        time.perf_counter() - t0, rss, path)
+                        time.perf_counter() - t0, rss, path, runs_wall)
 
 
 def collect(store: Store, specs: Sequence[RunSpec]) -> list[dict]:
