@@ -814,60 +814,134 @@ GETSET(fmi2SetInteger, SetInteger, fmi2Integer, const)
 GETSET(fmi2SetBoolean, SetBoolean, fmi2Boolean, const)
 GETSET(fmi2SetString, SetString, fmi2String, const)
 
+/* An FMU state is pythonfmu's (the whole Python instance) plus the front's place in the
+ * call sequence when it was taken: a state set into an instance, a fresh one included,
+ * brings the instance to that place (as the Reference FMUs do, whose state is the whole
+ * ModelInstance). Serialised, the place is a 8-byte header before pythonfmu's bytes. */
+#define STATE_MAGIC 0x54534b53u /* "SKST" */
+static const char STATE_HEADER[4] = {'T', 'K', 'S', '1'};
+
+typedef struct {
+    unsigned magic;
+    fmi2FMUstate inner;
+    State state;
+} FrontState;
+
+static FrontState *front_state(Front *f, const char *fn, fmi2FMUstate state)
+{
+    FrontState *s = (FrontState *)state;
+    if (s == NULL || s->magic != STATE_MAGIC) {
+        FRONT_LOG(f, fmi2Error, "%s refused: %p is not an FMU state of this FMU (NULL, freed, or "
+                  "not made by fmi2GetFMUstate / fmi2DeSerializeFMUstate)", fn, state);
+        return NULL;
+    }
+    return s;
+}
+
+static fmi2Status wrap_state(Front *f, const char *fn, fmi2Status status, fmi2FMUstate inner,
+                             State phase, fmi2FMUstate *state)
+{
+    FrontState *s;
+    status = leave(f, fn, status);
+    if (status > fmi2Warning) return status;
+    s = (FrontState *)malloc(sizeof *s);
+    if (s == NULL) {
+        g_inner.fn.FreeFMUstate(f->component, &inner);
+        FRONT_LOG(f, fmi2Error, "%s failed: out of memory", fn);
+        return fmi2Error;
+    }
+    s->magic = STATE_MAGIC;
+    s->inner = inner;
+    s->state = phase;
+    *state = (fmi2FMUstate)s;
+    return status;
+}
+
 EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
+    fmi2FMUstate inner = NULL;
+    fmi2Status status;
     ENTER("fmi2GetFMUstate");
     if (null_arrays(f, "fmi2GetFMUstate", 1, state, state)) return fmi2Error;
-    FORWARD("fmi2GetFMUstate", GetFMUstate(f->component, state));
+    status = g_inner.fn.GetFMUstate(f->component, &inner); /* before reading inner */
+    return wrap_state(f, "fmi2GetFMUstate", status, inner, f->state, state);
 }
 
 EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
 {
+    FrontState *s;
+    fmi2Status status;
     ENTER("fmi2SetFMUstate");
-    if (state == NULL) {
-        FRONT_LOG(f, fmi2Error, "fmi2SetFMUstate refused: the state is NULL");
-        return fmi2Error;
-    }
-    FORWARD("fmi2SetFMUstate", SetFMUstate(f->component, state));
+    if ((s = front_state(f, "fmi2SetFMUstate", state)) == NULL) return fmi2Error;
+    status = leave(f, "fmi2SetFMUstate", g_inner.fn.SetFMUstate(f->component, s->inner));
+    if (status <= fmi2Warning) f->state = s->state;
+    return status;
 }
 
 EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
+    FrontState *s;
+    fmi2Status status;
     ENTER("fmi2FreeFMUstate");
     if (state == NULL || *state == NULL) return fmi2OK; /* nothing to free */
-    FORWARD("fmi2FreeFMUstate", FreeFMUstate(f->component, state));
+    if ((s = front_state(f, "fmi2FreeFMUstate", *state)) == NULL) return fmi2Error;
+    status = leave(f, "fmi2FreeFMUstate", g_inner.fn.FreeFMUstate(f->component, &s->inner));
+    s->magic = 0;
+    free(s);
+    *state = NULL;
+    return status;
 }
 
 EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
 {
+    FrontState *s;
+    fmi2Status status;
     ENTER("fmi2SerializedFMUstateSize");
-    if (state == NULL || size == NULL) {
-        FRONT_LOG(f, fmi2Error, "fmi2SerializedFMUstateSize refused: NULL state or size");
+    if (size == NULL) {
+        FRONT_LOG(f, fmi2Error, "fmi2SerializedFMUstateSize refused: NULL size");
         return fmi2Error;
     }
-    FORWARD("fmi2SerializedFMUstateSize", SerializedFMUstateSize(f->component, state, size));
+    if ((s = front_state(f, "fmi2SerializedFMUstateSize", state)) == NULL) return fmi2Error;
+    status = leave(f, "fmi2SerializedFMUstateSize",
+                   g_inner.fn.SerializedFMUstateSize(f->component, s->inner, size));
+    if (status <= fmi2Warning) *size += 8;
+    return status;
 }
 
 EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[],
                                         size_t size)
 {
+    FrontState *s;
     ENTER("fmi2SerializeFMUstate");
-    if (state == NULL || (size > 0 && bytes == NULL)) {
-        FRONT_LOG(f, fmi2Error, "fmi2SerializeFMUstate refused: NULL state or buffer");
+    if ((s = front_state(f, "fmi2SerializeFMUstate", state)) == NULL) return fmi2Error;
+    if (size < 8 || bytes == NULL) {
+        FRONT_LOG(f, fmi2Error, "fmi2SerializeFMUstate refused: a buffer of %zu bytes (NULL or "
+                  "smaller than fmi2SerializedFMUstateSize says)", size);
         return fmi2Error;
     }
-    FORWARD("fmi2SerializeFMUstate", SerializeFMUstate(f->component, state, bytes, size));
+    memcpy(bytes, STATE_HEADER, 4);
+    bytes[4] = (fmi2Byte)s->state;
+    bytes[5] = bytes[6] = bytes[7] = 0;
+    FORWARD("fmi2SerializeFMUstate", SerializeFMUstate(f->component, s->inner, bytes + 8, size - 8));
 }
 
 EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size,
                                           fmi2FMUstate *state)
 {
+    fmi2FMUstate inner = NULL;
+    fmi2Status status;
     ENTER("fmi2DeSerializeFMUstate");
     if (state == NULL || (size > 0 && bytes == NULL)) {
         FRONT_LOG(f, fmi2Error, "fmi2DeSerializeFMUstate refused: NULL state or buffer");
         return fmi2Error;
     }
-    FORWARD("fmi2DeSerializeFMUstate", DeSerializeFMUstate(f->component, bytes, size, state));
+    if (size < 8 || memcmp(bytes, STATE_HEADER, 4) != 0 || (unsigned char)bytes[4] > S_TERMINATED) {
+        FRONT_LOG(f, fmi2Error, "fmi2DeSerializeFMUstate refused: %zu bytes that are not a "
+                  "serialised state of this FMU (no TKS1 header)", size);
+        return fmi2Error;
+    }
+    status = g_inner.fn.DeSerializeFMUstate(f->component, bytes + 8, size - 8, &inner);
+    return wrap_state(f, "fmi2DeSerializeFMUstate", status, inner, (State)(unsigned char)bytes[4], state);
 }
 
 EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown[],

@@ -20,6 +20,8 @@ sys.path.insert(0, str(ROOT / "tests"))
 from harness import open_fmu  # noqa: E402
 
 from cosim import state  # noqa: E402
+
+MODELS = ("Vehicle", "Track", "Arbiter", "AdasPlayer", "DriverPlayer")
 from cosim.master import CosimError, Master, algorithm_class  # noqa: E402
 from cosim.system import apply_overrides  # noqa: E402
 
@@ -120,7 +122,7 @@ def _drive(name, fmu, k0, k1, h=0.01):
     return np.array(rows)
 
 
-@pytest.mark.parametrize("name", ["Vehicle", "Track", "Arbiter", "AdasPlayer", "DriverPlayer"])
+@pytest.mark.parametrize("name", MODELS)
 def test_state_set_into_a_fresh_instance_continues_identically(built_fmus, name):
     a = open_fmu(built_fmus[name], f"{name}_a")
     b = open_fmu(built_fmus[name], f"{name}_b")
@@ -147,6 +149,43 @@ def test_state_set_into_a_fresh_instance_continues_identically(built_fmus, name)
     finally:
         a.close()
         b.close()
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_state_brings_a_fresh_instance_to_where_it_was_taken(built_fmus, name):
+    """A state holds the place in the FMI call sequence too (as a Reference FMU's whole
+    ModelInstance does): set into an instance that was only instantiated, the instance is
+    then initialized where the state was taken, and steps on identically."""
+    a = open_fmu(built_fmus[name], f"{name}_a")
+    b = open_fmu(built_fmus[name], f"{name}_b")
+    try:
+        a.initialize(**PARAMETERS.get(name, {}))
+        _drive(name, a, 0, 50)
+        blob = a.slave.serializeFMUstate(a.slave.getFMUstate())
+        expected = _drive(name, a, 50, 100)
+        st_b = b.slave.deSerializeFMUstate(blob)  # b: fmi2Instantiate only
+        b.slave.setFMUstate(st_b)
+        assert np.array_equal(_drive(name, b, 50, 100), expected)
+        b.slave.freeFMUstate(st_b)
+        assert a.errors() == [] and b.errors() == []
+    finally:
+        a.close()
+        b.close()
+
+
+def test_bytes_that_are_no_state_are_refused_with_an_error(built_fmus):
+    from fmpy.fmi1 import FMICallException
+    v = open_fmu(built_fmus["Vehicle"], "v")
+    try:
+        v.initialize()
+        for junk in (b"", b"TKS", b"not a state at all", b"TKS1\x09\x00\x00\x00rest"):
+            with pytest.raises(FMICallException) as e:
+                v.slave.deSerializeFMUstate(junk)
+            assert e.value.status == 3
+        assert any("fmi2DeSerializeFMUstate refused" in m for m in v.errors()), v.log
+        v.slave.doStep(0.0, 0.01)  # the instance is unharmed
+    finally:
+        v.close()
 
 
 def test_a_state_of_another_fmu_is_an_error_not_a_crash(built_fmus):
