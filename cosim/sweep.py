@@ -122,14 +122,19 @@ class Sweep:
         names = list(load_panel(self.panel)) if self.drivers is None else list(self.drivers)
         drivers = {n: get_driver(n, self.panel) for n in names}
         grid_names = list(self.grid)
-        from .system import load_system
-        fingerprint = load_system(self.system).fingerprint()
+        from .system import SystemDescriptionError, apply_overrides, load_system
+        system = load_system(self.system)
+        fingerprint = system.fingerprint()
         out = []
         for d, m, s, values in itertools.product(names, maneuvers, strategies,
                                                  itertools.product(*(self.grid[g] for g in grid_names))):
             grid = dict(zip(grid_names, values))
             overrides = {**drivers[d].overrides(), "strategy": STRATEGIES.index(s),
                          "Track.maneuver": MANEUVERS[m], **grid}
+            try:  # a wrong name or value is one error before any cluster starts, not 120 lost runs
+                apply_overrides(system, overrides)
+            except SystemDescriptionError as e:
+                raise SweepError(f"run {d}/{m}/{s}: {e}") from None
             out.append(RunSpec(run_key(overrides, self.ordering, self.system, fingerprint), s, m, d, grid, overrides,
                                self.ordering, self.system))
         keys = [r.key for r in out]

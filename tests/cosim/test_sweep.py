@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from cosim.system import load_system
-from cosim.sweep import Store, Sweep, chunks, execute, parse_grid, read_table, run_key, run_sweep
+from cosim.sweep import Store, Sweep, SweepError, chunks, execute, parse_grid, read_table, run_key, run_sweep
 
 SMALL = dict(strategies=("step", "adaptive"), maneuvers=("DLC",), drivers=("d01", "d10"))
 
@@ -84,6 +84,13 @@ def test_chunks_hold_each_run_once_one_driver_and_maneuver_each():
         assert all(1 <= len(g) <= size for g in groups)
         assert all(len({(r.driver, r.maneuver) for r in g}) == 1 for g in groups)
     assert len(chunks(runs, 6)) == 20  # 10 drivers x 2 maneuvers, 6 strategies each
+
+
+def test_a_wrong_grid_name_or_value_is_one_error_before_any_run():
+    with pytest.raises(SweepError, match="Arbiter has no parameter 'nope'"):
+        Sweep(**SMALL, grid={"Arbiter.nope": [1, 2]}).runs()
+    with pytest.raises(SweepError, match="Arbiter.k1: 'a' is not a valid Real"):
+        Sweep(**SMALL, grid={"Arbiter.k1": ["a", "2"]}).runs()
 
 
 def test_stored_results_are_not_reused_across_builds_or_systems():
