@@ -318,6 +318,58 @@ static void apply_environment(PythonSettings *ps)
     }
 }
 
+/* Ask a Python interpreter where its libpython, home and site-packages are: the fallback
+ * when the Python the FMU was built with is not on this machine. The interpreter is
+ * TAKEOVER_FMU_PYTHON, else python3.11 (the FMU's version) on PATH. Returns 1 when it
+ * answered with a shared libpython that exists. */
+static int discover_python(PythonSettings *ps)
+{
+    char cmd[MAX_PATH + 512], line[MAX_PATH + 64], exe[MAX_PATH];
+    const char *v = getenv("TAKEOVER_FMU_PYTHON");
+    PythonSettings found;
+    size_t i, n = 0;
+    FILE *fp;
+    if (v != NULL && *v) {
+        exe[n++] = '\'';  /* single-quoted for /bin/sh */
+        for (i = 0; v[i] && n + 5 < sizeof exe; i++) {
+            if (v[i] == '\'') { memcpy(exe + n, "'\\''", 4); n += 4; }
+            else exe[n++] = v[i];
+        }
+        exe[n++] = '\'';
+        exe[n] = '\0';
+    } else {
+        snprintf(exe, sizeof exe, "python%s", ps->version[0] ? ps->version : "3.11");
+    }
+    snprintf(cmd, sizeof cmd,
+             "%s -c \"import site, sys, sysconfig as c; v = c.get_config_var; "
+             "print('libpython=' + str(v('LIBDIR')) + '/' + str(v('LDLIBRARY'))); "
+             "print('home=' + sys.base_prefix); "
+             "[print('site=' + p) for p in site.getsitepackages()]\" 2>/dev/null", exe);
+    fp = popen(cmd, "r");
+    if (fp == NULL) return 0;
+    memset(&found, 0, sizeof found);
+    while (fgets(line, sizeof line, fp) != NULL) {
+        char *eq;
+        trim(line);
+        if ((eq = strchr(line, '=')) == NULL) continue;
+        *eq = '\0';
+        if (strcmp(line, "libpython") == 0)
+            snprintf(found.libpython, sizeof found.libpython, "%s", eq + 1);
+        else if (strcmp(line, "home") == 0)
+            snprintf(found.home, sizeof found.home, "%s", eq + 1);
+        else if (strcmp(line, "site") == 0 && found.n_site < MAX_SITE_DIRS)
+            snprintf(found.site[found.n_site++], MAX_PATH, "%s", eq + 1);
+    }
+    if (pclose(fp) != 0 || !is_file(found.libpython)) return 0;
+    snprintf(ps->libpython, sizeof ps->libpython, "%s", found.libpython);
+    snprintf(ps->home, sizeof ps->home, "%s", found.home);
+    memcpy(ps->site, found.site, sizeof ps->site);
+    ps->n_site = found.n_site;
+    snprintf(ps->source, sizeof ps->source, "the interpreter %s (%s)", v && *v ? v : exe,
+             v && *v ? "TAKEOVER_FMU_PYTHON" : "on PATH");
+    return 1;
+}
+
 /* ---------------------------------------------------------------- Python, when needed */
 
 typedef int PyIsInitializedFn(void);
@@ -443,9 +495,10 @@ static int initialize_python(void *lib, const PythonSettings *ps, const char *li
             strncat(sites, ps->site[i], sizeof sites - strlen(sites) - 1);
         }
         snprintf(err, esize, "Python packages the FMU needs cannot be imported: %s. The "
-                 "site-packages searched were '%s' (from %s); set TAKEOVER_FMU_SITE_PACKAGES to "
-                 "the site-packages folder(s) (':'-separated) of a Python %s environment that has "
-                 "%s installed (pip install numpy scipy attrs)", missing, sites,
+                 "site-packages searched were '%s' (from %s); set TAKEOVER_FMU_PYTHON to the python%s "
+                 "of an environment that has %s installed (pip install numpy scipy attrs), or "
+                 "TAKEOVER_FMU_SITE_PACKAGES to its site-packages folder(s) (':'-separated)",
+                 missing, sites,
                  getenv("TAKEOVER_FMU_SITE_PACKAGES") ? "TAKEOVER_FMU_SITE_PACKAGES" : ps->source,
                  minor, ps->modules);
         ok = 0;
@@ -479,6 +532,10 @@ static int ensure_python(const char *dir, char *err, size_t esize)
     }
     memset(&ps, 0, sizeof ps);
     read_python_txt(dir, &ps);
+    if (getenv("TAKEOVER_FMU_PYTHON") != NULL && *getenv("TAKEOVER_FMU_PYTHON"))
+        discover_python(&ps);  /* the user names an interpreter: it wins over python.txt */
+    else if (!getenv("TAKEOVER_FMU_LIBPYTHON") && !is_file(ps.libpython))
+        discover_python(&ps);  /* the build's Python is not on this machine: python3.11 on PATH */
     apply_environment(&ps);
     if (is_init != NULL) { /* libpython is in the process but not initialized */
         lib = RTLD_DEFAULT;
@@ -493,8 +550,9 @@ static int ensure_python(const char *dir, char *err, size_t esize)
         if (!is_file(ps.libpython)) {
             snprintf(err, esize, "libpython not found: %s does not exist (%s); install Python 3.11 "
                      "with a shared libpython (numpy, scipy and attrs in its environment) and set "
-                     "TAKEOVER_FMU_LIBPYTHON to its libpython3.11.so, TAKEOVER_FMU_PYTHONHOME to its "
-                     "prefix and TAKEOVER_FMU_SITE_PACKAGES to its site-packages", ps.libpython,
+                     "TAKEOVER_FMU_PYTHON to its python3.11 (or TAKEOVER_FMU_LIBPYTHON to its "
+                     "libpython3.11.so, TAKEOVER_FMU_PYTHONHOME to its prefix and "
+                     "TAKEOVER_FMU_SITE_PACKAGES to its site-packages)", ps.libpython,
                      getenv("TAKEOVER_FMU_LIBPYTHON") ? "from TAKEOVER_FMU_LIBPYTHON"
                                                       : "written at build time into resources/python.txt");
             return 0;

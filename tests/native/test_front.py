@@ -11,6 +11,7 @@ import importlib.util
 import io
 import math
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -199,3 +200,53 @@ def test_native_host_without_python_gets_null_and_a_message_naming_the_fix(host,
     assert result.returncode == 2, (result.stdout, result.stderr)  # fmi2Instantiate returned NULL
     assert "fmi2Instantiate failed" in result.stderr and expected in result.stderr, result.stderr
     assert variable in result.stderr, result.stderr  # the message says which variable to set
+
+
+# ------------------------------------------------- on a machine without the build's Python
+@pytest.fixture
+def moved_dir(vehicle_dir, tmp_path) -> Path:
+    """The extracted FMU as on another machine: the Python that resources/python.txt names
+    (the one it was built with) does not exist there."""
+    moved = tmp_path / "moved"
+    shutil.copytree(vehicle_dir, moved)
+    txt = moved / "resources" / "python.txt"
+    lines = [ln if not ln.split("=")[0] in ("libpython", "home", "site") else
+             ln.split("=")[0] + "=/gone/" + ln.split("=")[0] for ln in txt.read_text().splitlines()]
+    txt.write_text("\n".join(lines) + "\n")
+    return moved
+
+
+def _venv_python() -> Path:
+    return Path(sys.executable)  # the tests' interpreter: a Python 3.11 with the packages
+
+
+def _torque_step_args(fmu_dir: Path) -> tuple:
+    vr = {v.name: v.valueReference for v in read_model_description(str(fmu_dir)).modelVariables}
+    return ("--set", f"{vr['T_D']}=1", "--out", f"{vr['delta']},{vr['y']}", "--stop", "0.5")
+
+
+def test_moved_fmu_finds_the_python_named_by_takeover_fmu_python(host, vehicle_dir, moved_dir):
+    args = _torque_step_args(vehicle_dir)
+    reference = host_run_csv(run_host(host, vehicle_dir, *args))
+    assert reference[1][-1, 1] > 0  # the torque turned the wheel
+    moved = run_host(host, moved_dir, *args, env={"TAKEOVER_FMU_PYTHON": str(_venv_python())})
+    assert np.array_equal(host_run_csv(moved)[1], reference[1])
+
+
+def test_moved_fmu_finds_python3_11_on_path(host, vehicle_dir, moved_dir, tmp_path):
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "python3.11").symlink_to(_venv_python())
+    args = _torque_step_args(vehicle_dir)
+    reference = host_run_csv(run_host(host, vehicle_dir, *args))
+    moved = run_host(host, moved_dir, *args, env={"PATH": f"{bin_dir}:/usr/bin:/bin"})
+    assert np.array_equal(host_run_csv(moved)[1], reference[1])
+
+
+def test_moved_fmu_without_a_usable_python_says_which_variable_to_set(host, moved_dir, tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    result = run_host(host, moved_dir, "--out", "1", env={"PATH": str(empty)})
+    assert result.returncode == 2, (result.stdout, result.stderr)  # fmi2Instantiate returned NULL
+    assert "fmi2Instantiate failed" in result.stderr and "TAKEOVER_FMU_PYTHON" in result.stderr, result.stderr
+
