@@ -38,9 +38,6 @@ class UsageError(Exception):
     pass
 
 
-MANEUVERS = {"lc": 0, "dlc": 1, "table": 2}
-
-
 # ------------------------------------------------------------------------ helpers
 def open_system(path):
     """A validated System from an .ssd, a folder, an .ssp (unpacked to a temp folder) or None."""
@@ -53,12 +50,11 @@ def open_system(path):
 
 
 def strategy_value(text: str) -> int:
-    from fmus.common.transition import STRATEGIES
-    if text.isdigit() and int(text) < len(STRATEGIES):
-        return int(text)
-    if text.lower() in STRATEGIES:
-        return STRATEGIES.index(text.lower())
-    raise UsageError(f"unknown strategy {text!r}; one of {', '.join(STRATEGIES)} (or 0-{len(STRATEGIES) - 1})")
+    from .names import strategy_index
+    try:
+        return strategy_index(text)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
 
 
 def parse_sets(items) -> dict[str, str]:
@@ -136,13 +132,14 @@ def cmd_run(args) -> int:
     from fmus.common.transition import STRATEGIES
 
     from .drivers import load_driver
+    from .names import MANEUVERS, maneuver_index
     from .run import Runner
 
     overrides: dict = {}
     if args.driver != "none":  # none: keep the weights written in the system description
         overrides.update(load_driver(args.driver))
     if args.maneuver:
-        overrides["Track.maneuver"] = MANEUVERS[args.maneuver.lower()]
+        overrides["Track.maneuver"] = maneuver_index(args.maneuver)
     if args.strategy is not None:
         overrides["strategy"] = strategy_value(args.strategy)
     overrides.update(parse_sets(args.set))
@@ -153,7 +150,7 @@ def cmd_run(args) -> int:
         params = apply_overrides(system, overrides)  # unknown names fail here, before running
         man = params["Track"]["maneuver"].value if "Track" in params and "maneuver" in params["Track"] else None
         strat = params["Arbiter"]["strategy"].value if "Arbiter" in params and "strategy" in params["Arbiter"] else None
-        label = "-".join([{0: "LC", 1: "DLC", 2: "table"}.get(man, "run"),
+        label = "-".join([MANEUVERS[man] if isinstance(man, int) and 0 <= man < len(MANEUVERS) else "run",
                           STRATEGIES[strat] if isinstance(strat, int) and 0 <= strat < len(STRATEGIES) else "x",
                           args.driver])
         progress = Progress(label, enabled=not args.quiet and sys.stderr.isatty())

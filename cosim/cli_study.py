@@ -43,10 +43,10 @@ def cmd_sweep(args) -> int:
     sweep = Sweep(strategies=args.strategy or STRATEGIES, maneuvers=args.maneuver or ("LC", "DLC"),
                   drivers=args.driver, grid=parse_grid(args.grid), panel=args.panel,
                   system=args.system, ordering=args.ordering)
-    n = len(sweep.runs())
-    print(f"sweep: {n} runs into {args.out}")
+    specs = sweep.runs()
+    print(f"sweep: {len(specs)} runs into {args.out}")
     outcome = run_sweep(sweep, args.out, workers=args.workers, scheduler=args.scheduler,
-                        retries=args.retries, progress=not args.quiet)
+                        retries=args.retries, progress=not args.quiet, specs=specs)
     print(f"{outcome.ran} runs made, {outcome.skipped} already finished, {len(outcome.errors)} lost, "
           f"{outcome.wall:.1f} s (the runs {outcome.runs_wall:.1f} s); table: {outcome.table_path}")
     if outcome.worker_rss_mb:

@@ -219,6 +219,18 @@ class Algorithm:
     def __init__(self, master: "Master"):
         self.m = master
 
+    def push_all(self, slaves, t: float) -> Optional[Failure]:
+        """``fmi2SetReal`` of the inputs of ``slaves`` from the signal vector; the first failure."""
+        sig, s = self.m.signals, None
+        try:
+            for s in slaves:
+                st = s.push(sig)
+                if st > 1:
+                    return s.check(st, "fmi2SetReal", t)
+        except Exception as e:
+            return raised(s, "fmi2SetReal", t, e)
+        return None
+
     def step_all(self, t: float) -> Optional[Failure]:
         """``fmi2DoStep`` of every FMU over ``[t, t + h)``; the first failure, if any."""
         h, s = self.m.h, None
@@ -288,20 +300,17 @@ class GaussSeidel(Algorithm):
                     st = s.pull()
                     if st > 1:
                         return s.check(st, "fmi2GetReal", t)
-            for s in self.m.plain_with_inputs:
-                st = s.push(sig)
-                if st > 1:
-                    return s.check(st, "fmi2SetReal", t)
         except Exception as e:
             return raised(s, "the exchange (fmi2SetReal/fmi2GetReal)", t, e)
-        return None
+        return self.push_all(self.m.plain_with_inputs, t)
 
     def run(self, n_steps: int, k0: int, observe, progress, stamps=None) -> tuple[int, Optional[Failure]]:
         m = self.m
         h_ns, exchange, step_all = m.h_ns, self.exchange, self.step_all
         sig = m.signals
         clock = _time.perf_counter
-        for k in range(k0, k0 + n_steps):
+        last = k0 + n_steps  # t_N is exchanged and recorded, not stepped
+        for k in range(k0, last + 1):
             if stamps is not None:
                 stamps[k - k0] = clock()
             t = (k * h_ns) / 1e9
@@ -310,21 +319,14 @@ class GaussSeidel(Algorithm):
             if f is not None:
                 return k, f
             observe(k, sig)
+            if k == last:
+                break
             f = step_all(t)
             if f is not None:
                 return k + 1, f
             if progress is not None and (k & 63) == 0:
                 progress(k)
-        k = k0 + n_steps
-        if stamps is not None:
-            stamps[n_steps] = clock()
-        t = (k * h_ns) / 1e9
-        f = exchange(t)
-        f = m.check_finite(t) if f is None else m.root_cause(f, t)
-        if f is not None:
-            return k, f
-        observe(k, sig)
-        return k + 1, None
+        return last + 1, None
 
 
 class Jacobi(Algorithm):
@@ -339,16 +341,7 @@ class Jacobi(Algorithm):
     name = "jacobi"
 
     def _set_all(self, t: float) -> Optional[Failure]:
-        sig = self.m.signals
-        s = None
-        try:
-            for s in self.m.with_inputs:
-                st = s.push(sig)
-                if st > 1:
-                    return s.check(st, "fmi2SetReal", t)
-        except Exception as e:
-            return raised(s, "fmi2SetReal", t, e)
-        return None
+        return self.push_all(self.m.with_inputs, t)
 
     def _get_all(self, t: float) -> Optional[Failure]:
         s = None

@@ -37,10 +37,10 @@ import attrs
 import numpy as np
 
 from .fileio import atomic_write
+from .names import MANEUVERS as TRACK_MANEUVERS, STRATEGIES, maneuver_index, strategy_index
 
-from fmus.common.transition import STRATEGIES
-
-MANEUVERS = {"LC": 0, "DLC": 1}
+#: the maneuvers a sweep runs (the scripted ones; a table needs its file): name -> Track.maneuver
+MANEUVERS = {name: TRACK_MANEUVERS.index(name) for name in ("LC", "DLC")}
 #: columns of the table, before the grid's
 ID_COLUMNS = ("key", "maneuver", "strategy", "driver")
 METRIC_COLUMNS = ("E", "e_y", "e_psi", "beta", "T_D", "T_D_min", "T_D_max", "T_A_min", "T_A_max",
@@ -144,20 +144,17 @@ class Sweep:
 
 
 def _strategy_name(s) -> str:
-    if isinstance(s, int) or (isinstance(s, str) and s.isdigit()):
-        i = int(s)
-        if 0 <= i < len(STRATEGIES):
-            return STRATEGIES[i]
-    elif isinstance(s, str) and s.lower() in STRATEGIES:
-        return s.lower()
-    raise SweepError(f"unknown strategy {s!r}; one of {', '.join(STRATEGIES)}")
+    try:
+        return STRATEGIES[strategy_index(s)]
+    except ValueError as e:
+        raise SweepError(str(e)) from None
 
 
 def _maneuver_name(m) -> str:
-    for name, idx in MANEUVERS.items():
-        if str(m).upper() == name or str(m) == str(idx):
-            return name
-    raise SweepError(f"unknown maneuver {m!r}; one of {', '.join(MANEUVERS)}")
+    try:
+        return TRACK_MANEUVERS[maneuver_index(m, tuple(MANEUVERS))]
+    except ValueError as e:
+        raise SweepError(str(e)) from None
 
 
 # ------------------------------------------------------------------ on the worker
@@ -333,17 +330,17 @@ def driver_homes(specs: Sequence[RunSpec], workers: Sequence[str]) -> dict[str, 
 
 def run_sweep(sweep: Sweep, out, *, workers: int = 2, scheduler: Optional[str] = None, client=None,
               retries: int = 2, progress: bool = True, on_result: Optional[Callable] = None,
-              chunk_size: int = 6) -> SweepOutcome:
+              chunk_size: int = 6, specs: Optional[Sequence[RunSpec]] = None) -> SweepOutcome:
     """Run the runs of ``sweep`` not yet in ``out``; write ``out/table.csv``; the outcome.
 
     Runs go to the workers in chunks of up to ``chunk_size`` runs of one driver and maneuver
     (:func:`chunks`); each finished run is stored as soon as its chunk returns, so an
     interrupted sweep loses at most the chunks under way, and a retried chunk (a lost
-    worker) stores nothing twice."""
+    worker) stores nothing twice. ``specs``: ``sweep.runs()``, when the caller has them already."""
     from distributed import as_completed
 
     t0 = time.perf_counter()
-    specs = sweep.runs()
+    specs = sweep.runs() if specs is None else specs
     store = Store(out)
     done = store.done()
     todo = [s for s in specs if s.key not in done]

@@ -15,6 +15,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy import calloc, free
+from fmpy.fmi1 import FMICallException
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -75,6 +76,19 @@ class FmuUnderTest:
         self.slave.enterInitializationMode()
         self.set(**parameters)
         self.slave.exitInitializationMode()
+
+    def exit_initialization_despite_refusals(self, **parameters) -> None:
+        """Set ``parameters`` and leave initialization mode, going on past refused calls
+        (fmi2Error): the caller asserts on the log and on what the FMU does next."""
+        for name, value in parameters.items():
+            try:
+                self.set(**{name: value})
+            except FMICallException:
+                pass
+        try:
+            self.slave.exitInitializationMode()
+        except FMICallException:
+            pass
 
     def errors(self) -> list[str]:
         return [m for s, m in self.log if s in ("error", "fatal")]

@@ -676,14 +676,16 @@ class _Piecewise:
             pieces.append((a, b, c))
             self.max_error = max(self.max_error, e)
         pieces.sort(key=lambda p: p[0])
-        self.breaks = [p[0] for p in pieces] + [pieces[-1][1]]
-        self.coeffs = [p[2] for p in pieces]
-        self.lo, self.hi = lo, hi
-        self._bounds = np.array(self.breaks)
+        self._set_pieces([p[0] for p in pieces] + [pieces[-1][1]], [p[2] for p in pieces])
+        del self._f, self._err
+
+    def _set_pieces(self, breaks, coeffs) -> None:
+        """The interpolant's pieces and what evaluating them needs."""
+        self.breaks, self.coeffs = list(breaks), list(coeffs)
+        self.lo, self.hi = self.breaks[0], self.breaks[-1]
         self._inner = self.breaks[1:-1]
         self._ks = [np.arange(len(c)) for c in self.coeffs]
         self.degree = max(len(c) for c in self.coeffs) - 1
-        del self._f, self._err
 
     def _fit(self, a, b):
         """Fit one piece; ``(coeffs, error)`` or ``(None, error)`` when it must be split.
@@ -731,13 +733,8 @@ class _Piecewise:
     @classmethod
     def from_data(cls, data: dict) -> "_Piecewise":
         self = cls.__new__(cls)
-        self.breaks, self.coeffs = list(data["breaks"]), [np.array(c) for c in data["coeffs"]]
+        self._set_pieces(data["breaks"], [np.array(c) for c in data["coeffs"]])
         self.max_error, self.n_solves = data["max_error"], data["n_solves"]
-        self.lo, self.hi = self.breaks[0], self.breaks[-1]
-        self._bounds = np.array(self.breaks)
-        self._inner = self.breaks[1:-1]
-        self._ks = [np.arange(len(c)) for c in self.coeffs]
-        self.degree = max(len(c) for c in self.coeffs) - 1
         return self
 
     def __call__(self, x: float) -> np.ndarray:

@@ -124,8 +124,13 @@ def _drive(name, fmu, k0, k1, h=0.01):
 
 @pytest.mark.parametrize("name", MODELS)
 def test_state_set_into_a_fresh_instance_continues_identically(built_fmus, name):
+    """Rollback in one instance, and a deserialised state set into fresh instances: one
+    initialized with other (default) parameters, and one only instantiated, which the state
+    brings to where it was taken in the FMI call sequence (as a Reference FMU's whole
+    ModelInstance does). All continue identically."""
     a = open_fmu(built_fmus[name], f"{name}_a")
     b = open_fmu(built_fmus[name], f"{name}_b")
+    c = open_fmu(built_fmus[name], f"{name}_c")
     try:
         a.initialize(**PARAMETERS.get(name, {}))
         _drive(name, a, 0, 50)
@@ -141,36 +146,16 @@ def test_state_set_into_a_fresh_instance_continues_identically(built_fmus, name)
         a.slave.freeFMUstate(st)
 
         b.initialize()  # a fresh instance with default parameters: the state brings a's
-        st_b = b.slave.deSerializeFMUstate(blob)
-        b.slave.setFMUstate(st_b)
-        assert np.array_equal(_drive(name, b, 50, 100), expected)
-        b.slave.freeFMUstate(st_b)
-        assert a.errors() == [] and b.errors() == []
+        for fresh in (b, c):  # c: fmi2Instantiate only
+            st_fresh = fresh.slave.deSerializeFMUstate(blob)
+            fresh.slave.setFMUstate(st_fresh)
+            assert np.array_equal(_drive(name, fresh, 50, 100), expected)
+            fresh.slave.freeFMUstate(st_fresh)
+        assert a.errors() == [] and b.errors() == [] and c.errors() == []
     finally:
         a.close()
         b.close()
-
-
-@pytest.mark.parametrize("name", MODELS)
-def test_state_brings_a_fresh_instance_to_where_it_was_taken(built_fmus, name):
-    """A state holds the place in the FMI call sequence too (as a Reference FMU's whole
-    ModelInstance does): set into an instance that was only instantiated, the instance is
-    then initialized where the state was taken, and steps on identically."""
-    a = open_fmu(built_fmus[name], f"{name}_a")
-    b = open_fmu(built_fmus[name], f"{name}_b")
-    try:
-        a.initialize(**PARAMETERS.get(name, {}))
-        _drive(name, a, 0, 50)
-        blob = a.slave.serializeFMUstate(a.slave.getFMUstate())
-        expected = _drive(name, a, 50, 100)
-        st_b = b.slave.deSerializeFMUstate(blob)  # b: fmi2Instantiate only
-        b.slave.setFMUstate(st_b)
-        assert np.array_equal(_drive(name, b, 50, 100), expected)
-        b.slave.freeFMUstate(st_b)
-        assert a.errors() == [] and b.errors() == []
-    finally:
-        a.close()
-        b.close()
+        c.close()
 
 
 def test_bytes_that_are_no_state_are_refused_with_an_error(built_fmus):

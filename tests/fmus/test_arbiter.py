@@ -163,21 +163,6 @@ def test_fmu_state_round_trip(arbiter):
     arbiter.slave.freeFMUstate(state)
 
 
-def _set_and_init(fmu, params):
-    """Set the parameters and end initialization. A refusal surfaces either as an error
-    status (an exception from fmpy: the native front library maps a logged error to
-    fmi2Error) or as the logged error alone; the log is asserted on, not the status."""
-    for name, value in params.items():
-        try:
-            fmu.set(**{name: value})
-        except Exception:
-            pass
-    try:
-        fmu.slave.exitInitializationMode()
-    except Exception:
-        pass
-
-
 def _init_fails(fmu, *needles):
     """Initialization failed: an error naming the parameter and value, and doStep is refused."""
     with pytest.raises(Exception):
@@ -200,7 +185,7 @@ def _init_fails(fmu, *needles):
 def test_bad_parameters_fail_initialization_with_a_message_naming_them(arbiter, params, needles):
     arbiter.slave.setupExperiment(startTime=0.0)
     arbiter.slave.enterInitializationMode()
-    _set_and_init(arbiter, params)
+    arbiter.exit_initialization_despite_refusals(**params)
     _init_fails(arbiter, *needles)
 
 

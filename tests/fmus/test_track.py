@@ -225,17 +225,7 @@ def _init_errors(track_fmu, **params):
     try:
         fmu.slave.setupExperiment(startTime=0.0)
         fmu.slave.enterInitializationMode()
-        # a refusal surfaces as an exception (fmi2Error) or only as the logged error:
-        # the log is asserted on
-        for name, value in params.items():
-            try:
-                fmu.set(**{name: value})
-            except Exception:
-                pass
-        try:
-            fmu.slave.exitInitializationMode()
-        except Exception:
-            pass
+        fmu.exit_initialization_despite_refusals(**params)
         with pytest.raises(Exception):
             fmu.slave.doStep(0.0, H)
         return [m for m in fmu.errors() if "initialization failed" in m]

@@ -7,7 +7,6 @@ libpython and find the venv's packages by itself).
 from __future__ import annotations
 
 import csv
-import importlib.util
 import io
 import math
 import re
@@ -23,24 +22,15 @@ from fmpy.fmi1 import FMICallException
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests"))
-from harness import open_fmu  # noqa: E402
+from harness import build_module, open_fmu  # noqa: E402
 
 CLEAN_ENV = {"PATH": "/usr/bin:/bin"}  # no LD_PRELOAD, no PYTHON*, no LD_LIBRARY_PATH
 STATES = ["beta", "psi_dot", "psi", "y", "delta", "delta_dot"]
 
 
-def _load(name: str, path: Path):
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.fixture(scope="module")
-def vehicle_fmu() -> Path:
-    build = _load("build_fmus_for_native_tests", ROOT / "build" / "build_fmus.py")
-    (path,) = build.build_all(only=["vehicle"], quiet=True)
-    return path
+def vehicle_fmu(built_fmus) -> Path:
+    return built_fmus["Vehicle"]
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +74,7 @@ def test_fmu_ships_front_pythonfmu_library_and_python_txt(vehicle_dir):
 
 
 def test_front_is_compiled_once_and_cached(tmp_path):
-    native = _load("native_for_tests", ROOT / "build" / "native.py")
+    native = build_module().native  # build/native.py, as the build step imports it
     first = native.compile_front(tmp_path)
     mtime = first.stat().st_mtime_ns
     assert native.compile_front(tmp_path) == first and first.stat().st_mtime_ns == mtime
