@@ -16,7 +16,7 @@ import math
 from fmus.common.clock import TickClock
 from fmus.common.errors import ParameterError
 from fmus.common.fmi import Slave, check_range
-from fmus.common.transition import (LIMITS, READINESS, STRATEGIES, STRATEGY_MAPPING, Transition,
+from fmus.common.transition import (LIMITS, READINESS, STATEFUL, STRATEGIES, STRATEGY_MAPPING, Transition,
                                     TransitionParams, strategy_index)
 
 _finite = check_range()
@@ -72,9 +72,9 @@ class Arbiter(Slave):
         self.output("alpha", "1", "driver's control authority (0: ADAS in full control, 1: driver)",
                     depends_on=INPUTS, getter=self._alpha)
         self.output("e_y", "m", "lateral error y - y_ref", depends_on=("y", "y_ref"),
-                    getter=lambda: self.y - self.y_ref)
+                    getter=lambda: self._errors()[0])
         self.output("e_psi", "rad", "heading error psi - psi_ref", depends_on=("psi", "psi_ref"),
-                    getter=lambda: self.psi - self.psi_ref)
+                    getter=lambda: self._errors()[1])
         self.clock = TickClock(0.0)
 
     # ------------------------------------------------------------------ FMI side
@@ -94,17 +94,31 @@ class Arbiter(Slave):
                 return ParameterError(name, value, "input must be finite", kind="input")
         return None
 
+    def _errors(self) -> tuple:
+        """``(e_y, e_psi, finite)``: the tracking errors from the inputs, and whether the four
+        inputs alpha depends on are finite."""
+        lo, hi = self.slot_range(INPUTS)
+        y, psi, y_ref, psi_ref = self._fmi_values[lo:hi].tolist()
+        # a non-finite input makes the sum non-finite (an overflowing sum is checked one by one)
+        finite = math.isfinite(y + psi + y_ref + psi_ref) or self._inputs_invalid() is None
+        return y - y_ref, psi - psi_ref, finite
+
     def step(self, t: float, h: float) -> None:
-        readiness = self.core.index == READINESS
-        error = self._inputs_invalid(INPUTS + TORQUES if readiness else INPUTS)
-        if error is not None:
-            raise error
-        now = self.clock.time
-        self.core.advance(now if abs(t - now) <= 1e-9 * max(1.0, abs(now)) else t, h,
-                          self.y - self.y_ref, self.psi - self.psi_ref, self.T_D, self.T_D_nash)
+        core = self.core
+        e_y, e_psi, finite = self._errors()
+        if not finite:
+            raise self._inputs_invalid()
+        if core.index == READINESS:
+            error = self._inputs_invalid(TORQUES)
+            if error is not None:
+                raise error
+        if core.index in STATEFUL:
+            now = self.clock.time
+            core.advance(now if abs(t - now) <= 1e-9 * max(1.0, abs(now)) else t, h, e_y, e_psi,
+                         self.T_D, self.T_D_nash)
         self.clock.advance(t, h)
 
-    def _alpha(self) -> float:
+    def _alpha(self, errors=None) -> float:
         params = self.core
         if params is None:
             # in initialization mode (an initial unknown): from the parameters as set so
@@ -115,11 +129,16 @@ class Arbiter(Slave):
                 params = self.make_core()
             except ParameterError:
                 return 0.0
-        error = self._inputs_invalid()
-        if error is not None:
-            self._error(f"alpha at t = {self.clock.time:.6g} s is undefined: {error}")
+        e_y, e_psi, finite = self._errors() if errors is None else errors
+        if not finite:
+            self._error(f"alpha at t = {self.clock.time:.6g} s is undefined: {self._inputs_invalid()}")
             return math.nan
-        return params.alpha(self.clock.time, self.y - self.y_ref, self.psi - self.psi_ref)
+        return params.alpha(self.clock.time, e_y, e_psi)
+
+    def computed_outputs(self) -> tuple:
+        """``(alpha, e_y, e_psi)``, the inputs read once."""
+        errors = self._errors()
+        return self._alpha(errors), errors[0], errors[1]
 
     @property
     def time(self) -> float:

@@ -25,12 +25,15 @@ class TickClock:
         return self.base + self.n * self.h if self.n else self.base
 
     def advance(self, current_time: float, step_size: float) -> float:
-        now = self.time
-        if not (self.n and step_size == self.h
-                and abs(current_time - now) <= 1e-9 * max(1.0, abs(now))):
-            self.base, self.h, self.n = float(current_time), float(step_size), 0
-        self.n += 1
-        return self.time
+        n, h = self.n, self.h
+        if n and step_size == h:  # (the common case, written out: every FMU's every step)
+            now = self.base + n * h
+            scale = abs(now)
+            if abs(current_time - now) <= 1e-9 * (scale if scale > 1.0 else 1.0):
+                self.n = n = n + 1
+                return self.base + n * h
+        self.base, self.h, self.n = float(current_time), float(step_size), 1
+        return self.base + self.h
 
     def __getstate__(self):
         return (self.base, self.h, self.n)

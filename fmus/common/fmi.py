@@ -217,6 +217,23 @@ class Slave(Fmi2Slave):
             where = cache[names] = slice(index[0], index[-1] + 1) if consecutive else np.array(index)
         return where
 
+    @classmethod
+    def slot_range(cls, names: tuple) -> tuple[int, int]:
+        """``(lo, hi)``: the value buffer's slots ``lo:hi`` of the Real variables ``names``,
+        declared consecutively (as in one loop), for a facade's per-step path; TypeError if
+        they are not consecutive."""
+        ranges = cls.__dict__.get("_fmi_slot_ranges")
+        if ranges is None:
+            ranges = {}
+            setattr(cls, "_fmi_slot_ranges", ranges)
+        where = ranges.get(names)
+        if where is None:
+            index = [cls.__dict__["_fmi_slots"][n] for n in names]
+            if index != list(range(index[0], index[0] + len(index))):
+                raise TypeError(f"{cls.__name__}: the variables {names} are not declared consecutively")
+            where = ranges[names] = (index[0], index[-1] + 1)
+        return where
+
     def real_vector(self, names: tuple) -> np.ndarray:
         """The values of the Real variables ``names`` as a new float64 array (one copy)."""
         return self._fmi_values[self._slots_of(names)].copy()
@@ -344,11 +361,29 @@ class Slave(Fmi2Slave):
         names = "\n".join(v.name for v in self.vars.values()).encode()
         return (self._fmi_values.__array_interface__["data"][0], n, bytes(kinds), names, self._fmi_values)
 
+    #: A facade may define ``computed_outputs()``: the values of all its computed Real outputs,
+    #: in the order they were declared, from one evaluation. The native library's refresh then
+    #: makes one Python call for them all instead of one getter call per output (the getters
+    #: stay, for any other caller). An exception in it is logged as an error naming the outputs,
+    #: which are NaN, as a getter's would be (see :meth:`_guarded`).
+    computed_outputs: Optional[Callable[[], tuple]] = None
+
     def _fmi_refresh(self) -> None:
         """Evaluate the computed Real outputs into the value buffer (before fmi2GetReal reads it)."""
         view = self._fmi_view
-        for vr, getter in self._fmi_computed:
-            view[vr] = getter()
+        if self.computed_outputs is None:
+            for vr, getter in self._fmi_computed:
+                view[vr] = getter()
+            return
+        try:
+            values = self.computed_outputs()
+        except Exception as e:
+            names = [self.vars[vr].name for vr, _ in self._fmi_computed]
+            self._error(f"output{'s' * (len(names) > 1)} {', '.join(names)} "
+                        f"{'are' if len(names) > 1 else 'is'} undefined: {type(e).__name__}: {e}")
+            values = (math.nan,) * len(self._fmi_computed)
+        for (vr, _), value in zip(self._fmi_computed, values):
+            view[vr] = value
 
     # The arrays come as memoryviews of bytes over the host's C arrays (valid during the call
     # only): value references are unsigned int ("I"), Integers and Booleans int ("i").

@@ -214,7 +214,12 @@ class PlayerCore:
         ``x``, ``x_ref``: arrays of 6 in state order; ``alpha``: the driver's authority in
         [0, 1] (ignored with the scheduled horizon, which uses its own schedule).
         """
-        return -float(self.gain(t, alpha) @ (np.asarray(x, float) - np.asarray(x_ref, float)))
+        return self.torque_of_error(t, np.asarray(x, float) - np.asarray(x_ref, float), alpha)
+
+    def torque_of_error(self, t: float, e: np.ndarray, alpha: float, gain: Optional[np.ndarray] = None) -> float:
+        """:meth:`torque` of the tracking error ``e = x - x_ref`` (a float64 array of 6);
+        ``gain``, if given, is this player's gain at ``(t, alpha)`` already evaluated."""
+        return -float((self.gain(t, alpha) if gain is None else gain) @ e)
 
 
 def _check_detectable(game: Game) -> None:

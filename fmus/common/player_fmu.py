@@ -134,20 +134,24 @@ class PlayerSlave(Slave):
 
     def _fresh(self) -> bool:
         """Whether the cached torque is the one of the current inputs and time."""
-        return self._cached is not None and self._cached_at == self.input_generation
+        return self._cached is not None and self._cached_at == self._fmi_view[-1]
 
     def _inputs(self):
-        """``(x, x_ref, alpha)`` from the inputs; ParameterError naming a bad input."""
-        values = self.real_vector(INPUTS)
-        if not np.isfinite(values).all():
-            name, value = next((n, float(v)) for n, v in zip(INPUTS, values) if not math.isfinite(v))
-            raise ParameterError(name, value, "input must be finite", kind="input")
-        alpha = float(values[9])
+        """``(e, alpha)``: the tracking error ``e = x - x_ref`` (shape (6,)) and the driver's
+        authority, from the inputs; ParameterError naming a bad input."""
+        lo, hi = self.slot_range(INPUTS)
+        v = self._fmi_values[lo:hi].tolist()
+        if not math.isfinite(sum(v)):  # some input is not finite (or the sum overflowed)
+            for name, value in zip(INPUTS, v):
+                if not math.isfinite(value):
+                    raise ParameterError(name, value, "input must be finite", kind="input")
+        alpha = v[9]
         if self.core.schedule_map is None and not (-1e-12 <= alpha <= 1.0 + 1e-12):
             raise ParameterError("alpha", alpha, "the driver's authority must be in [0, 1]", kind="input")
-        x = values[:N_STATES]
-        x_ref = np.array((0.0, values[8], values[7], values[6], 0.0, 0.0))
-        return x, x_ref, alpha
+        # x - x_ref, x_ref = (0, psi_dot_ref, psi_ref, y_ref, 0, 0): the same subtractions as
+        # numpy's, element by element, so the same bits (x_i - 0.0 is x_i)
+        e = np.array((v[0], v[1] - v[8], v[2] - v[7], v[3] - v[6], v[4], v[5]))
+        return e, alpha
 
     def step(self, t: float, h: float) -> None:
         if not self._fresh():  # (outputs computed for these inputs have checked them)
@@ -155,23 +159,27 @@ class PlayerSlave(Slave):
         self.clock.advance(t, h)
         self._cached = None
 
-    def compute(self, x, x_ref, alpha) -> tuple:
-        """The outputs at the current time, in the order declared (here: the torque alone)."""
-        return (self.core.torque(self.clock.time, x, x_ref, alpha),)
+    def compute(self, e, alpha) -> tuple:
+        """The outputs at the current time from the tracking error ``e`` and ``alpha``, in the
+        order declared (here: the torque alone)."""
+        return (self.core.torque_of_error(self.clock.time, e, alpha),)
 
     def _outputs(self) -> tuple:
-        if self._fresh():
+        if self._cached is not None and self._cached_at == self._fmi_view[-1]:
             return self._cached
         if self.core is None:  # before or after a failed initialization
             return (0.0, 0.0)
         try:
-            x, x_ref, alpha = self._inputs()
-        except ParameterError as e:
-            self._error(f"{self.OUTPUT} at t = {self.clock.time:.6g} s is undefined: {e}")
+            e, alpha = self._inputs()
+        except ParameterError as err:
+            self._error(f"{self.OUTPUT} at t = {self.clock.time:.6g} s is undefined: {err}")
             return (math.nan, math.nan)
-        self._cached = self.compute(x, x_ref, alpha)
-        self._cached_at = self.input_generation
+        self._cached = self.compute(e, alpha)
+        self._cached_at = self._fmi_view[-1]
         return self._cached
+
+    def computed_outputs(self) -> tuple:
+        return self._outputs()
 
     @property
     def time(self) -> float:

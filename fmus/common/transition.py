@@ -181,14 +181,18 @@ def alpha_of(params: TransitionParams, t: float, e_y: float = 0.0, e_psi: float 
     ``params`` is assumed valid (call :meth:`TransitionParams.validate` once beforehand).
     The hysteretic and readiness strategies have a memory: use :class:`Transition`.
     """
-    if params.index in STATEFUL:
+    return _alpha_of(params, params.index, t, e_y, e_psi)
+
+
+def _alpha_of(params: TransitionParams, index: int, t: float, e_y: float, e_psi: float) -> float:
+    """:func:`alpha_of` with the strategy's ``index`` known (a :class:`Transition` holds it)."""
+    if index in STATEFUL:
         raise ParameterError("strategy", params.strategy, "has a memory: use fmus.common.transition.Transition",
                              kind="argument")
     if t < params.t_S:
         return 0.0
     if t >= params.t_E:
         return 1.0
-    index = params.index
     tau = (t - params.t_S) / (params.t_E - params.t_S)
     if index == STEP:
         return 1.0
@@ -266,7 +270,7 @@ class Transition:
     def alpha(self, t: float, e_y: float = 0.0, e_psi: float = 0.0) -> float:
         p = self.params
         if self.index not in STATEFUL:
-            return alpha_of(p, t, e_y, e_psi)
+            return _alpha_of(p, self.index, t, e_y, e_psi)
         if t < p.t_S:
             return 0.0
         if t >= p.t_E:

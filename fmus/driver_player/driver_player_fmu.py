@@ -39,12 +39,13 @@ class DriverPlayer(player_fmu.PlayerSlave):
                                              t_S=float(self.t_S)))
         return core
 
-    def compute(self, x, x_ref, alpha) -> tuple:
-        t = self.clock.time
-        nash = self.core.torque(t, x, x_ref, alpha)
+    def compute(self, e, alpha) -> tuple:
+        t, core = self.clock.time, self.core
         if self.human.ideal:
+            nash = core.torque_of_error(t, e, alpha)
             return self.human.saturate(nash), nash
-        e, K = x - x_ref, self.core.gain(t, alpha)
+        K = core.gain(t, alpha)
+        nash = core.torque_of_error(t, e, alpha, gain=K)
         self._point = (e, K)  # for the step from t (valid while the outputs are cached)
         return self.human.torque(t, e, K, nash), nash
 
@@ -55,8 +56,8 @@ class DriverPlayer(player_fmu.PlayerSlave):
             if self._fresh() and not jumped:
                 e, K = self._point  # the inputs were checked when the outputs were computed
             else:
-                x, x_ref, alpha = self._inputs()  # a bad input fails the step before any change
+                e, alpha = self._inputs()  # a bad input fails the step before any change
                 now = t if jumped else now
-                e, K = x - x_ref, self.core.gain(now, alpha)
+                K = self.core.gain(now, alpha)
             self.human.advance(now, h, e, K)
         super().step(t, h)

@@ -12,6 +12,7 @@ from fmus.common.clock import TickClock
 from fmus.track.reference import (AXIS_MAPPING, MANEUVER_MAPPING, MANEUVERS, PROFILE_MAPPING, Reference,
                                   ReferenceParams)
 
+OUTPUTS = ("y_ref", "psi_ref", "psi_dot_ref")  #: declared in this order, consecutively
 _finite = check_range()
 _positive = check_range(0.0, lo_open=True)
 _non_negative = check_range(0.0)
@@ -76,7 +77,9 @@ class Track(Slave):
         return Reference(params, resources=self.resources)
 
     def publish(self) -> None:
-        self.y_ref, self.psi_ref, self.psi_dot_ref = self.core.at(self.clock.time)
+        lo, _ = self.slot_range(OUTPUTS)
+        view = self._fmi_view
+        view[lo], view[lo + 1], view[lo + 2] = self.core.at(self.clock.time)
 
     def step(self, t: float, h: float) -> None:
         self.clock.advance(t, h)

@@ -50,7 +50,8 @@ class Vehicle(Slave):
         return VehicleModel(params, x0)
 
     def make_outputs_from(self, model: VehicleModel) -> None:
-        self.set_real_vector(STATE_NAMES, model.x)
+        lo, hi = self.slot_range(STATE_NAMES)
+        self._fmi_values[lo:hi] = model.x
         self.a_y = model.lateral_acceleration()
 
     def publish(self) -> None:
