@@ -136,8 +136,13 @@ class Slave:
         self.c = self.fmu.component
         dll = self.fmu.dll
         self.doStep = dll.fmi2DoStep
-        self.getReal = dll.fmi2GetReal
-        self.setReal = dll.fmi2SetReal
+        # fmi2GetReal/fmi2SetReal of the hot loop without argtypes: fmpy's POINTER argtypes
+        # convert each array argument on every call (about 1 us a call, more than the FMU's own
+        # work for a set of inputs); these take the component (cp), the counts and the arrays as
+        # the ctypes objects prepared here, passed as they are. Only push/pull call them.
+        self.cp = ctypes.c_void_p(self.c)
+        self.getReal = ctypes.CFUNCTYPE(c_int)(ctypes.cast(dll.fmi2GetReal, ctypes.c_void_p).value)
+        self.setReal = ctypes.CFUNCTYPE(c_int)(ctypes.cast(dll.fmi2SetReal, ctypes.c_void_p).value)
         self.variables = {v.name: v for v in md.modelVariables}
         self.outputs = [v for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
         self.inputs = [v for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
@@ -150,6 +155,7 @@ class Slave:
         self.in_vr = (c_uint * max(1, self.n_in))(*[v.valueReference for v in self.inputs])
         self.in_buf = (c_double * max(1, self.n_in))()
         self.in_np = np.frombuffer(self.in_buf, dtype=np.float64)[: self.n_in]
+        self.n_out_c, self.n_in_c = ctypes.c_size_t(self.n_out), ctypes.c_size_t(self.n_in)
         self.in_src = np.zeros(self.n_in, dtype=np.intp)  # index into signals, set by the Master
         self.out_ptr = None  # pointer into signals, set by the Master
         self.manipulated = False  # a manipulator overrides some output (set by Master.attach)
@@ -157,11 +163,11 @@ class Slave:
     def push(self, signals: np.ndarray) -> int:
         """Gather this FMU's inputs from the signal vector and ``fmi2SetReal`` them; the status."""
         signals.take(self.in_src, out=self.in_np)  # the method: no numpy wrapper per call
-        return self.setReal(self.c, self.in_vr, self.n_in, self.in_buf)
+        return self.setReal(self.cp, self.in_vr, self.n_in_c, self.in_buf)
 
     def pull(self) -> int:
         """``fmi2GetReal`` of this FMU's outputs straight into the signal vector; the status."""
-        return self.getReal(self.c, self.out_vr, self.n_out, self.out_ptr)
+        return self.getReal(self.cp, self.out_vr, self.n_out_c, self.out_ptr)
 
     def last_messages(self, n: int = 3) -> str:
         # the first line of each (a message may carry a traceback after it): a Failure is one line
