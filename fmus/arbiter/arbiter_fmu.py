@@ -15,7 +15,7 @@ import math
 
 from fmus.common.clock import TickClock
 from fmus.common.errors import ParameterError
-from fmus.common.fmi import Slave, check_range
+from fmus.common.fmi import Slave, SlotRange, check_range
 from fmus.common.transition import (LIMITS, READINESS, STATEFUL, STRATEGIES, STRATEGY_MAPPING, Transition,
                                     TransitionParams, strategy_index)
 
@@ -34,6 +34,8 @@ class Arbiter(Slave):
     description = ("Driver's control authority alpha(t) in [0, 1] during the takeover window "
                    "[t_S, t_E]: step, linear, cooperative, sigmoid, exponential, adaptive (the paper's), "
                    "hysteretic or readiness.")
+
+    _inputs_at = SlotRange(INPUTS)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -97,7 +99,7 @@ class Arbiter(Slave):
     def _errors(self) -> tuple:
         """``(e_y, e_psi, finite)``: the tracking errors from the inputs, and whether the four
         inputs alpha depends on are finite."""
-        lo, hi = self.slot_range(INPUTS)
+        lo, hi = self._inputs_at
         y, psi, y_ref, psi_ref = self._fmi_values[lo:hi].tolist()
         # a non-finite input makes the sum non-finite (an overflowing sum is checked one by one)
         finite = math.isfinite(y + psi + y_ref + psi_ref) or self._inputs_invalid() is None

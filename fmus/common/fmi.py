@@ -82,6 +82,24 @@ def _value_property(name: str, index: int) -> property:
     return property(get, set, doc=f"{name}: slot {index} of the value buffer")
 
 
+class SlotRange:
+    """A class attribute ``(lo, hi)``: the value buffer's slots of the Real variables ``names``
+    (declared consecutively), for a facade's per-step path. Computed by :meth:`Slave.slot_range`
+    on the first access (the variables are declared by then) and then stored on the class the
+    access came through, so that later reads are plain attribute reads."""
+
+    def __init__(self, names: tuple):
+        self.names = tuple(names)
+
+    def __set_name__(self, owner, name):
+        self.name = name
+
+    def __get__(self, instance, owner):
+        where = owner.slot_range(self.names)
+        setattr(owner, self.name, where)
+        return where
+
+
 class _Meta:
     __slots__ = ("unit", "min", "max", "depends_on", "check", "kind")
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from .clock import TickClock
 from .errors import ParameterError
-from .fmi import Slave, check_range
+from .fmi import Slave, SlotRange, check_range
 from .errors import GameSolverError
 from .player import (PlayerCore, PlayerParams, Q_A_DEFAULT, Q_D_DEFAULT, SOLVER_MAPPING, SOLVERS)
 from .vehicle_data import N_STATES, STATE_DESCRIPTIONS, STATE_NAMES, STATE_UNITS, VehicleParams, field_bound
@@ -58,6 +58,7 @@ class PlayerSlave(Slave):
 
     ROLE = "A"
     OUTPUT = "T_A"
+    _inputs_at = SlotRange(INPUTS)
     WHO = "ADAS"
     T_S_DESCRIPTION = "solver = 2 only: start of the takeover window"
 
@@ -139,7 +140,7 @@ class PlayerSlave(Slave):
     def _inputs(self):
         """``(e, alpha)``: the tracking error ``e = x - x_ref`` (shape (6,)) and the driver's
         authority, from the inputs; ParameterError naming a bad input."""
-        lo, hi = self.slot_range(INPUTS)
+        lo, hi = self._inputs_at
         v = self._fmi_values[lo:hi].tolist()
         if not math.isfinite(sum(v)):  # some input is not finite (or the sum overflowed)
             for name, value in zip(INPUTS, v):
@@ -178,8 +179,7 @@ class PlayerSlave(Slave):
         self._cached_at = self._fmi_view[-1]
         return self._cached
 
-    def computed_outputs(self) -> tuple:
-        return self._outputs()
+    computed_outputs = _outputs
 
     @property
     def time(self) -> float:

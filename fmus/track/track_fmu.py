@@ -7,7 +7,7 @@ initialization, then the end of the last doStep (kept on integer ticks, see
 from __future__ import annotations
 
 from fmus.common.errors import ParameterError
-from fmus.common.fmi import Slave, check_range
+from fmus.common.fmi import Slave, SlotRange, check_range
 from fmus.common.clock import TickClock
 from fmus.track.reference import (AXIS_MAPPING, MANEUVER_MAPPING, MANEUVERS, PROFILE_MAPPING, Reference,
                                   ReferenceParams)
@@ -35,6 +35,8 @@ class Track(Slave):
 
     description = ("Reference path y_ref(t) with the kinematic heading psi_ref = ydot_ref/v and "
                    "yaw rate psi_dot_ref = yddot_ref/v: lane change, double lane change or a table.")
+
+    _outputs_at = SlotRange(OUTPUTS)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -77,7 +79,7 @@ class Track(Slave):
         return Reference(params, resources=self.resources)
 
     def publish(self) -> None:
-        lo, _ = self.slot_range(OUTPUTS)
+        lo, _ = self._outputs_at
         view = self._fmi_view
         view[lo], view[lo + 1], view[lo + 2] = self.core.at(self.clock.time)
 

@@ -68,4 +68,5 @@ class VehicleModel:
 
     def lateral_acceleration(self) -> float:
         """``a_y = v (beta_dot + psi_dot)`` [m/s^2]; depends on the state only (not the torque)."""
-        return float(self._a_y_row @ self.x)
+        # ndarray.dot: the same BLAS dot as the @ operator (the same bits), half its dispatch cost
+        return float(self._a_y_row.dot(self.x))

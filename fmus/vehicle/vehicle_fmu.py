@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from fmus.common.clock import TickClock
-from fmus.common.fmi import Slave, check_range
+from fmus.common.fmi import Slave, SlotRange, check_range
 from fmus.common.vehicle_data import STATE_DESCRIPTIONS, STATE_NAMES, STATE_UNITS, VehicleParams, field_bound
 from fmus.vehicle.model import VehicleModel
 
@@ -21,6 +21,8 @@ class Vehicle(Slave):
 
     description = ("Linear single-track vehicle model with steering-wheel dynamics at constant "
                    "speed; driver and ADAS torques on the steering wheel; exact ZOH stepping.")
+
+    _states_at = SlotRange(STATE_NAMES)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -50,7 +52,7 @@ class Vehicle(Slave):
         return VehicleModel(params, x0)
 
     def make_outputs_from(self, model: VehicleModel) -> None:
-        lo, hi = self.slot_range(STATE_NAMES)
+        lo, hi = self._states_at
         self._fmi_values[lo:hi] = model.x
         self.a_y = model.lateral_acceleration()
 
