@@ -252,3 +252,20 @@ def test_a_bad_torque_does_not_concern_the_paper_strategies(arbiter):
     arbiter.set(T_D=math.nan)  # not used by the adaptive strategy
     arbiter.slave.doStep(0.0, H)
     assert not arbiter.errors()
+
+
+def test_huge_finite_inputs_are_not_mistaken_for_non_finite_ones(arbiter):
+    # The Arbiter checks its four inputs by their sum, which overflows here (4e308 > max
+    # double) although every input is finite: the errors are 0, so alpha is the formula's
+    # value without error, not NaN, and no error is logged; doStep accepts them.
+    arbiter.initialize(start_time=5.0, strategy=STRATEGIES.index("adaptive"))
+    arbiter.set(y=1e308, y_ref=1e308, psi=1e308, psi_ref=1e308)
+    assert alpha(arbiter) == expected("adaptive", 5.0) == 0.5
+    assert arbiter.get("e_y", "e_psi") == [0.0, 0.0]
+    assert not arbiter.errors(), arbiter.log
+    arbiter.slave.doStep(5.0, H)
+    # ... and an infinite one among them is still named
+    arbiter.set(psi_ref=math.inf)
+    with pytest.raises(Exception):
+        alpha(arbiter)
+    assert any("input psi_ref = inf" in m for m in arbiter.errors()), arbiter.log

@@ -180,6 +180,33 @@ def test_non_finite_input_fails_step_and_read_naming_the_input(player):
     assert math.isfinite(player.get(player.output)[0])
 
 
+def test_the_first_non_finite_input_is_named(player):
+    player.initialize()
+    player.set(alpha=0.5, **X)
+    player.set(psi=math.inf, y_ref=-math.inf)  # the sum is NaN; psi comes first in the inputs
+    with pytest.raises(FMICallException):
+        player.get(player.output)
+    assert any("input psi = inf" in m for m in player.errors()), player.log
+    assert not any("y_ref" in m for m in player.errors()), player.log
+
+
+def test_huge_finite_inputs_give_the_torque_of_their_tracking_error(player):
+    # The inputs are checked by their sum, which overflows here although every input is
+    # finite (y = y_ref = psi = psi_ref = 1e308): the tracking error is that of X with those
+    # four errors 0, and the torque is the reference's for it, without any error logged.
+    player.initialize()
+    huge = dict(X, y=1e308, y_ref=1e308, psi=1e308, psi_ref=1e308)
+    player.set(alpha=0.4, **huge)
+    e = tracking_error()
+    e[2] = e[3] = 0.0
+    K_A, K_D = reference_gains(0.6 * Q_A, 0.4 * Q_D)
+    want = -float((K_A if player.output == "T_A" else K_D) @ e)
+    assert want != 0.0
+    assert player.get(player.output)[0] == pytest.approx(want, rel=1e-7)
+    assert not player.errors(), player.log
+    player.slave.doStep(0.0, 0.01)
+
+
 def test_alpha_out_of_range_is_an_error(player):
     player.initialize()
     player.set(alpha=1.5, **X)
@@ -215,3 +242,29 @@ def test_adaptive_transition_is_not_schedulable(player_fmus):
         assert any("adaptive" in m for m in fmu.errors()), fmu.log
     finally:
         fmu.close()
+
+
+def test_an_exception_computing_the_outputs_is_an_error_naming_them_and_they_are_nan(monkeypatch):
+    # the facade's one refresh call for all its computed outputs (Slave.computed_outputs): a
+    # bug in it (not a bad input) is logged as an error naming both outputs, which read NaN,
+    # and the instance goes on once the cause is gone
+    from fmus.driver_player.driver_player_fmu import DriverPlayer
+    from pythonfmu.enums import Fmi2Status
+
+    fmu = DriverPlayer(instance_name="d", resources=str(ROOT / "fmus" / "driver_player"), visible=False)
+    fmu.setup_experiment(0.0)
+    fmu.enter_initialization_mode()
+    fmu.exit_initialization_mode()
+    fmu._fmi_bridge()
+    vr = {v.name: ref for ref, v in fmu.vars.items()}
+    for name, value in dict(alpha=0.5, **X).items():
+        fmu._fmi_values[vr[name]] = value
+    monkeypatch.setattr(fmu, "compute", lambda e, alpha: 1 / 0)
+    fmu._fmi_refresh()
+    assert math.isnan(fmu._fmi_values[vr["T_D"]]) and math.isnan(fmu._fmi_values[vr["T_D_nash"]])
+    errors = [m.msg for m in fmu.log_queue if m.status == Fmi2Status.error]
+    assert errors == ["d: outputs T_D, T_D_nash are undefined: ZeroDivisionError: division by zero"]
+    monkeypatch.undo()
+    fmu._fmi_refresh()
+    K_A, K_D = reference_gains(0.5 * Q_A, 0.5 * Q_D)
+    assert fmu._fmi_values[vr["T_D"]] == pytest.approx(-float(K_D @ tracking_error()), rel=1e-7)
