@@ -23,6 +23,7 @@ class Vehicle(Slave):
                    "speed; driver and ADAS torques on the steering wheel; exact ZOH stepping.")
 
     _states_at = SlotRange(STATE_NAMES)
+    _s_a_y_at = SlotRange(("s", "a_y"))
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -51,14 +52,15 @@ class Vehicle(Slave):
         x0 = np.array([getattr(self, f"{name}0") for name in STATE_NAMES], dtype=float)
         return VehicleModel(params, x0)
 
-    def make_outputs_from(self, model: VehicleModel) -> None:
+    def make_outputs_from(self, model: VehicleModel, s: float = 0.0) -> None:
+        """The outputs of the state of ``model``, with the distance travelled ``s``."""
         lo, hi = self._states_at
         self._fmi_values[lo:hi] = model.x
-        self.a_y = model.lateral_acceleration()
+        at, view = self._s_a_y_at[0], self._fmi_view
+        view[at], view[at + 1] = s, model.lateral_acceleration()
 
     def publish(self) -> None:
-        self.make_outputs_from(self.core)
-        self.s = self.core.params.v * self.clock.time
+        self.make_outputs_from(self.core, self.core.params.v * self.clock.time)
 
     def step(self, t: float, h: float) -> None:
         self.core.step(h, self.T_D, self.T_A)
