@@ -1048,6 +1048,12 @@ EXPORT const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 
 EXPORT const char *fmi2GetVersion(void) { return fmi2Version; }
 
+/* Not an FMI function: marks this library as the project's front, which takes the GIL itself
+ * (PyGILState_Ensure) in every call that needs Python and never waits for another thread. A
+ * Python host may therefore call it with the GIL held, sparing the release and the re-take
+ * around each call (takeover/engine/master.py does, see docs/native_hosts.md). */
+EXPORT int takeover_front_takes_the_gil(void) { return 1; }
+
 /* The guid attribute of <dir>/../../modelDescription.xml (the extracted FMU), or "" */
 static void own_guid(const char *dir, char *guid, size_t size)
 {

@@ -19,7 +19,8 @@ The hot loop does no dict lookups: every output of every FMU is read with one
 ``fmi2GetReal`` per FMU straight into its slice of one float64 array (``signals``); every
 FMU's inputs are gathered from it with one ``numpy.take`` into a ctypes buffer that one
 ``fmi2SetReal`` passes on. The raw fmi2 functions of the loaded library are called
-directly (fmpy's friendly layer adds a Python wrapper per call).
+directly (fmpy's friendly layer adds a Python wrapper per call), without per-call argument
+conversion, and for this project's FMUs with the GIL held (see :class:`Slave`).
 
 Failure handling: a call that returns fmi2Discard/Error/Fatal, an exception and a non-finite
 output all stop the run with a :class:`Failure` naming the FMU, the time and the reason
@@ -135,14 +136,24 @@ class Slave:
             raise CosimError(f"fmi2Instantiate failed{': ' + self.last_messages() if self.messages else ''}") from e
         self.c = self.fmu.component
         dll = self.fmu.dll
-        self.doStep = dll.fmi2DoStep
-        # fmi2GetReal/fmi2SetReal of the hot loop without argtypes: fmpy's POINTER argtypes
+        # The three calls of the hot loop. This project's FMUs (their library exports
+        # takeover_front_takes_the_gil, see build/native/fmi2_front.c) take the GIL themselves
+        # whenever they need Python: they are called with the GIL held (PYFUNCTYPE), which spares
+        # the release and re-take around every call; any other FMU with the GIL released, as
+        # fmpy calls it. fmi2GetReal/fmi2SetReal have no argtypes: fmpy's POINTER argtypes
         # convert each array argument on every call (about 1 us a call, more than the FMU's own
-        # work for a set of inputs); these take the component (cp), the counts and the arrays as
+        # work for a set of inputs); they take the component (cp), the counts and the arrays as
         # the ctypes objects prepared here, passed as they are. Only push/pull call them.
+        self.holds_gil = hasattr(dll, "takeover_front_takes_the_gil")
+        proto = ctypes.PYFUNCTYPE if self.holds_gil else ctypes.CFUNCTYPE
+
+        def address(fn) -> int:
+            return ctypes.cast(fn, ctypes.c_void_p).value
+
         self.cp = ctypes.c_void_p(self.c)
-        self.getReal = ctypes.CFUNCTYPE(c_int)(ctypes.cast(dll.fmi2GetReal, ctypes.c_void_p).value)
-        self.setReal = ctypes.CFUNCTYPE(c_int)(ctypes.cast(dll.fmi2SetReal, ctypes.c_void_p).value)
+        self.doStep = proto(c_int, ctypes.c_void_p, c_double, c_double, c_int)(address(dll.fmi2DoStep))
+        self.getReal = proto(c_int)(address(dll.fmi2GetReal))
+        self.setReal = proto(c_int)(address(dll.fmi2SetReal))
         self.variables = {v.name: v for v in md.modelVariables}
         self.outputs = [v for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
         self.inputs = [v for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
@@ -251,7 +262,7 @@ class Algorithm:
         h, s = self.m.h, None
         try:
             for s in self.m.slaves:
-                st = s.doStep(s.c, t, h, 1)
+                st = s.doStep(s.cp, t, h, 1)
                 if st > 1:
                     return s.check(st, f"fmi2DoStep(t = {t:.6g} s, h = {h:g} s)", t)
         except Exception as e:
