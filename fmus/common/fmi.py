@@ -220,45 +220,15 @@ class Slave(Fmi2Slave):
             values[:len(self._fmi_values) - 1] = self._fmi_values[:-1]
             self._fmi_values, self._fmi_view = values, memoryview(values)
 
-    def _slots_of(self, names: tuple):
-        """The value buffer's slots of the Real variables ``names``: a slice when they are
-        consecutive (as the variables declared in one loop are), else an index array."""
-        cls = type(self)
-        cache = cls.__dict__.get("_fmi_slot_sets")
-        if cache is None:
-            cache = {}
-            setattr(cls, "_fmi_slot_sets", cache)
-        where = cache.get(names)
-        if where is None:
-            index = [cls.__dict__["_fmi_slots"][n] for n in names]
-            consecutive = index == list(range(index[0], index[0] + len(index)))
-            where = cache[names] = slice(index[0], index[-1] + 1) if consecutive else np.array(index)
-        return where
-
     @classmethod
     def slot_range(cls, names: tuple) -> tuple[int, int]:
         """``(lo, hi)``: the value buffer's slots ``lo:hi`` of the Real variables ``names``,
-        declared consecutively (as in one loop), for a facade's per-step path; TypeError if
-        they are not consecutive."""
-        ranges = cls.__dict__.get("_fmi_slot_ranges")
-        if ranges is None:
-            ranges = {}
-            setattr(cls, "_fmi_slot_ranges", ranges)
-        where = ranges.get(names)
-        if where is None:
-            index = [cls.__dict__["_fmi_slots"][n] for n in names]
-            if index != list(range(index[0], index[0] + len(index))):
-                raise TypeError(f"{cls.__name__}: the variables {names} are not declared consecutively")
-            where = ranges[names] = (index[0], index[-1] + 1)
-        return where
-
-    def real_vector(self, names: tuple) -> np.ndarray:
-        """The values of the Real variables ``names`` as a new float64 array (one copy)."""
-        return self._fmi_values[self._slots_of(names)].copy()
-
-    def set_real_vector(self, names: tuple, values) -> None:
-        """Set the Real variables ``names`` (outputs, typically) from an array, in one copy."""
-        self._fmi_values[self._slots_of(names)] = values
+        declared consecutively (as in one loop); TypeError if they are not. A facade's per-step
+        path reads it once, through a :class:`SlotRange` class attribute."""
+        index = [cls.__dict__["_fmi_slots"][n] for n in names]
+        if index != list(range(index[0], index[0] + len(index))):
+            raise TypeError(f"{cls.__name__}: the variables {names} are not declared consecutively")
+        return index[0], index[-1] + 1
 
     @property
     def input_generation(self) -> float:

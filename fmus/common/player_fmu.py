@@ -24,7 +24,7 @@ from .errors import ParameterError
 from .fmi import Slave, SlotRange, check_range
 from .errors import GameSolverError
 from .player import (PlayerCore, PlayerParams, Q_A_DEFAULT, Q_D_DEFAULT, SOLVER_MAPPING, SOLVERS)
-from .vehicle_data import N_STATES, STATE_DESCRIPTIONS, STATE_NAMES, STATE_UNITS, VehicleParams, field_bound
+from .vehicle_data import STATE_DESCRIPTIONS, STATE_NAMES, STATE_UNITS, VehicleParams, field_bound
 
 REFERENCES = (("y_ref", "m", "reference lateral position"),
               ("psi_ref", "rad", "reference yaw angle (kinematic heading)"),

@@ -121,3 +121,34 @@ def test_do_step_needs_a_finite_step_size_above_zero_in_every_fmu(fmu, h):
     assert any("communicationStepSize" in m for m in fmu.errors()), fmu.log
     assert fmu.slave.getReal(outputs) == before  # the state is unchanged
     fmu.slave.doStep(0.01, 0.01)  # and it steps on
+
+
+#: the slots each facade's per-step path reads or writes (SlotRange class attributes)
+PER_STEP_SLOTS = {
+    "Vehicle": ("fmus.vehicle.vehicle_fmu", {"_states_at": ("beta", "psi_dot", "psi", "y", "delta", "delta_dot"),
+                                            "_s_a_y_at": ("s", "a_y")}),
+    "Track": ("fmus.track.track_fmu", {"_outputs_at": ("y_ref", "psi_ref", "psi_dot_ref")}),
+    "Arbiter": ("fmus.arbiter.arbiter_fmu", {"_inputs_at": ("y", "psi", "y_ref", "psi_ref")}),
+    "AdasPlayer": ("fmus.adas_player.adas_player_fmu", {"_inputs_at": (
+        "beta", "psi_dot", "psi", "y", "delta", "delta_dot", "y_ref", "psi_ref", "psi_dot_ref", "alpha")}),
+    "DriverPlayer": ("fmus.driver_player.driver_player_fmu", {"_inputs_at": (
+        "beta", "psi_dot", "psi", "y", "delta", "delta_dot", "y_ref", "psi_ref", "psi_dot_ref", "alpha")}),
+}
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_slots_a_facade_steps_with_are_its_value_references(built_fmus, name, tmp_path):
+    # a facade's per-step path reads and writes its value buffer by slot ranges: they must be
+    # the value references the built modelDescription gives those variables (what a host uses)
+    import importlib
+
+    from fmpy import read_model_description
+    module, ranges = PER_STEP_SLOTS[name]
+    vr = {v.name: v.valueReference for v in read_model_description(str(built_fmus[name])).modelVariables}
+    facade = getattr(importlib.import_module(module), name)
+    facade(instance_name="x", resources=str(tmp_path), visible=False)  # declares the variables
+    for attr, names in ranges.items():
+        assert list(range(*getattr(facade, attr))) == [vr[n] for n in names], attr
+    first, *_, last = next(iter(ranges.values()))  # not consecutive: refused, naming them
+    with pytest.raises(TypeError, match=rf"{name}: the variables \('{first}', '{last}'\) are not declared"):
+        facade.slot_range((first, last))
