@@ -9,7 +9,9 @@ Prints, in one run on this machine:
   would do at every 10 ms step);
 * the fast path: one ``PlayerCore.torque`` call (gain for the current alpha + torque) with
   alpha and the state changing every call, and the same through the FMU with fmpy
-  (setReal of the ten inputs + getReal of the torque + doStep);
+  (setReal of the ten inputs + getReal of the torque + doStep), and those three calls
+  through the raw fmi2 functions with the arrays prepared once (the FMU's own cost, without
+  fmpy's Python layer);
 * their ratio, and the one-off set-up cost of the gain map (at initialization);
 * the largest relative gain error over a fine alpha grid against the exact solution
   (scipy solve_ivp, DOP853, rtol 1e-12), for the default weights and random user weights,
@@ -18,6 +20,7 @@ Prints, in one run on this machine:
 from __future__ import annotations
 
 import argparse
+import ctypes
 import statistics
 import sys
 import time
@@ -102,7 +105,7 @@ def bench_fmu(n: int):
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave
     except ImportError as e:  # pragma: no cover
-        return None, str(e)
+        return None, None, str(e)
     path = build_all(only=["driver_player"], quiet=True)[0]
     md = read_model_description(str(path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
@@ -126,9 +129,27 @@ def bench_fmu(n: int):
         fmu.getReal(out)
         fmu.doStep(0.01 * k, 0.01)
         times.append(clock() - t0)
+    # the same three calls through the raw fmi2 functions with the arrays prepared once (what a
+    # C host, or the project's master, does): the FMU's own cost, without fmpy's Python layer
+    dll, comp = fmu.dll, ctypes.c_void_p(fmu.component)
+    set_real, get_real = (ctypes.CFUNCTYPE(ctypes.c_int)(ctypes.cast(f, ctypes.c_void_p).value)
+                          for f in (dll.fmi2SetReal, dll.fmi2GetReal))
+    do_step = dll.fmi2DoStep
+    vr_in, vr_out = (ctypes.c_uint * len(inputs))(*inputs), (ctypes.c_uint * 1)(*out)
+    n_in, n_out = ctypes.c_size_t(len(inputs)), ctypes.c_size_t(1)
+    buf, res = (ctypes.c_double * len(inputs))(), (ctypes.c_double * 1)()
+    raw, status = [], 0
+    for k in range(n):
+        buf[:] = values[k]
+        t0 = clock()
+        status |= set_real(comp, vr_in, n_in, buf) | get_real(comp, vr_out, n_out, res)
+        status |= do_step(comp, 0.01 * (n + k), 0.01, 1)
+        raw.append(clock() - t0)
     fmu.terminate()
     fmu.freeInstance()
-    return median_us(times), None
+    if status:
+        return None, None, f"a raw fmi2 call returned status {status}"
+    return median_us(times), median_us(raw), None
 
 
 def accuracy(game_args, n_alpha: int, with_rk4: bool):
@@ -169,10 +190,11 @@ def main(argv=None) -> int:
     core_med, core_mean = bench_core(n_steps)
     print(f"  fast path, PlayerCore.torque per step          : {core_med:10.2f} us (median of {n_steps}; "
           f"mean {core_mean:.2f} us)")
-    fmu_med, why = bench_fmu(n_steps // 2)
+    fmu_med, raw_med, why = bench_fmu(n_steps // 2)
     if fmu_med is not None:
         print(f"  fast path through the FMU (fmpy: setReal x10 + getReal + doStep): {fmu_med:.2f} us "
               f"(median of {n_steps // 2})")
+        print(f"  the same calls, raw fmi2 functions (arrays prepared once, as a C host) : {raw_med:.2f} us")
     else:
         print(f"  FMU path skipped: {why}")
     print(f"  ratio baseline / fast path (core)              : {base / core_med:10.0f} x")
