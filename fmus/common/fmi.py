@@ -358,13 +358,13 @@ class Slave(Fmi2Slave):
 
     def _fmi_refresh(self) -> None:
         """Evaluate the computed Real outputs into the value buffer (before fmi2GetReal reads it)."""
-        view = self._fmi_view
-        if self.computed_outputs is None:
+        view, compute = self._fmi_view, self.computed_outputs
+        if compute is None:
             for vr, getter in self._fmi_computed:
                 view[vr] = getter()
             return
         try:
-            values = self.computed_outputs()
+            values = compute()
         except Exception as e:
             names = [self.vars[vr].name for vr, _ in self._fmi_computed]
             self._error(f"output{'s' * (len(names) > 1)} {', '.join(names)} "

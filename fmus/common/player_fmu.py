@@ -155,7 +155,8 @@ class PlayerSlave(Slave):
         return e, alpha
 
     def step(self, t: float, h: float) -> None:
-        if not self._fresh():  # (outputs computed for these inputs have checked them)
+        # cached outputs (see _fresh) were computed from these inputs, which checked them
+        if self._cached is None or self._cached_at != self._fmi_view[-1]:
             self._inputs()  # a bad input fails the step, naming it
         self.clock.advance(t, h)
         self._cached = None

@@ -322,13 +322,14 @@ class GaussSeidel(Algorithm):
         manip = self.m.manipulator
         s = None
         try:
-            for s in self.m.order:
+            for s in self.m.order:  # (push and pull written out: this loop runs every tick)
                 if s.feedthrough and s.n_in:
-                    st = s.push(sig)
+                    sig.take(s.in_src, out=s.in_np)
+                    st = s.setReal(s.cp, s.in_vr, s.n_in_c, s.in_buf)
                     if st > 1:
                         return s.check(st, "fmi2SetReal", t)
                 if s.n_out:
-                    st = s.pull()
+                    st = s.getReal(s.cp, s.out_vr, s.n_out_c, s.out_ptr)
                     if st > 1:
                         return s.check(st, "fmi2GetReal", t)
                     if s.manipulated:
