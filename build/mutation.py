@@ -17,18 +17,27 @@ with the independent reference instead). Results: ``.mutation/<name>.sqlite`` an
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
+import socket
 import sqlite3
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 WORK = ROOT / ".mutation"
 TREE = WORK / "tree"
 VENV_BIN = Path(sys.executable).parent
+SOCKET = WORK / "pytest.sock"
+#: third-party modules the mutation tests import, loaded once by the fork server (``serve``):
+#: none of the project's, which a mutant may change
+PRELOAD = ["numpy", "scipy.linalg", "scipy.integrate", "scipy.interpolate", "scipy.optimize", "attrs",
+           "fmpy", "fmpy.fmi2", "fmpy.validation", "pytest", "_pytest.config", "_pytest.python",
+           "_pytest.assertion.rewrite", "pytest_timeout", "pygments", "xml.etree.ElementTree", "unittest"]
 
 CORES = ["fmus/vehicle/model.py", "fmus/common/vehicle_data.py", "fmus/common/transition.py",
          "fmus/track/reference.py"]
@@ -68,10 +77,80 @@ def copy_tree() -> None:
     shutil.copytree(ROOT / "build" / "out", TREE / "build" / "out")
 
 
+def pytest_command(tests: list[str]) -> str:
+    """One mutant's test run: stops at the first failure; without the hypothesis plugin, which
+    none of the mutation tests uses and whose import is about 1 s of every mutant's run. The
+    run is a fork of the server (``serve``), which has imported numpy, scipy, fmpy and pytest
+    once: a mutant's run imports only the project's modules (about 1.5 s less a mutant)."""
+    return (f"{VENV_BIN / 'python'} {Path(__file__).resolve()} --client -x -q -p no:cacheprovider "
+            "-p no:randomly -p no:hypothesispytest " + " ".join(tests))
+
+
+def client(args: list[str]) -> int:
+    """Run ``pytest args`` in a fork of the server, in this working directory; its exit code."""
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
+        sock.connect(str(SOCKET))
+        sock.sendall(json.dumps({"cwd": os.getcwd(), "args": args}).encode())
+        sock.shutdown(socket.SHUT_WR)
+        answer = b"".join(iter(lambda: sock.recv(4096), b""))
+    return int(answer or 3)
+
+
+def serve() -> None:
+    """The fork server: the third-party imports once, then per request a child that runs pytest
+    (stdout and stderr to /dev/null) with the modules of the tree imported afresh from disk."""
+    for name in PRELOAD:
+        __import__(name)
+    import pytest
+    SOCKET.unlink(missing_ok=True)
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as server:
+        server.bind(str(SOCKET))
+        server.listen(1)
+        while True:
+            conn, _ = server.accept()
+            with conn:
+                request = json.loads(b"".join(iter(lambda: conn.recv(4096), b"")))
+                pid = os.fork()
+                if pid == 0:
+                    code = 3
+                    try:
+                        os.chdir(request["cwd"])
+                        sys.path[0] = request["cwd"]  # as `python -m pytest` there: the tree's
+                        # modules before the editable install's (the work tree's)
+                        null = os.open(os.devnull, os.O_WRONLY)
+                        os.dup2(null, 1)
+                        os.dup2(null, 2)
+                        code = int(pytest.main(request["args"]))
+                    finally:
+                        os._exit(code)
+                _, status = os.waitpid(pid, 0)
+                with contextlib.suppress(OSError):
+                    conn.sendall(str(os.waitstatus_to_exitcode(status) % 256).encode())
+
+
+@contextlib.contextmanager
+def fork_server():
+    """The server (``serve``) running in the tree, for the duration of the block."""
+    SOCKET.unlink(missing_ok=True)
+    env = {**os.environ, "TAKEOVER_TEST_CORES_ONLY": "1", "OPENBLAS_NUM_THREADS": "1"}
+    proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--serve"], cwd=TREE, env=env)
+    try:
+        for _ in range(600):
+            if SOCKET.exists() or proc.poll() is not None:
+                break
+            time.sleep(0.1)
+        if not SOCKET.exists():
+            sys.exit("the fork server did not start")
+        yield
+    finally:
+        proc.terminate()
+        proc.wait()
+        SOCKET.unlink(missing_ok=True)
+
+
 def config(name: str) -> Path:
     modules, tests = SESSIONS[name]
-    test_command = (f"{VENV_BIN / 'python'} -m pytest -x -q -p no:cacheprovider -p no:randomly "
-                    + " ".join(tests))
+    test_command = pytest_command(tests)
     path = WORK / f"{name}.toml"
     path.write_text(
         "[cosmic-ray]\n"
@@ -122,16 +201,20 @@ def report(name: str) -> None:
           f"(killed / (killed + survived)); report {WORK / (name + '.txt')}")
 
 
+def restore(name: str) -> None:
+    """The mutated modules of the copy as they are in the work tree (unchanged since the run's start)."""
+    for module in SESSIONS[name][0]:
+        shutil.copy2(ROOT / module, TREE / module)
+
+
 def rerun(name: str, cr: str, env: dict) -> None:
     """The session's surviving mutants again, with the current tests/ copied into the tree
     (``cosmic-ray mutate-and-test`` one by one; the session itself is left as it was): the
     score after the new tests, over the same mutants."""
     shutil.rmtree(TREE / "tests")
     shutil.copytree(ROOT / "tests", TREE / "tests", ignore=shutil.ignore_patterns("__pycache__"))
-    modules, tests = SESSIONS[name]
-    for module in modules:  # an interrupted run may have left a mutant in the copy
-        shutil.copy2(ROOT / module, TREE / module)
-    test_command = f"{VENV_BIN / 'python'} -m pytest -x -q -p no:cacheprovider -p no:randomly " + " ".join(tests)
+    restore(name)  # an interrupted run may have left a mutant in the copy
+    test_command = pytest_command(SESSIONS[name][1])
     con = sqlite3.connect(WORK / f"{name}.sqlite")
     survivors = con.execute(
         "SELECT s.module_path, s.operator_name, s.occurrence, s.start_pos_row, r.diff FROM mutation_specs s "
@@ -156,6 +239,12 @@ def rerun(name: str, cr: str, env: dict) -> None:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--client"]:
+        return client(argv[1:])
+    if argv[:1] == ["--serve"]:
+        serve()
+        return 0
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--riccati", action="store_true", help="mutate fmus/common/riccati.py instead of the cores")
     ap.add_argument("--report-only", action="store_true")
@@ -169,10 +258,13 @@ def main(argv=None) -> int:
     cr = str(VENV_BIN / "cosmic-ray")
     cfg, session = WORK / f"{name}.toml", WORK / f"{name}.sqlite"
     if args.rerun_survivors:
-        rerun(name, cr, env)
+        with fork_server():
+            rerun(name, cr, env)
         return 0
     if args.resume:
-        subprocess.run([cr, "exec", str(cfg), str(session)], cwd=TREE, env=env, check=True)
+        restore(name)  # a stopped run leaves its mutant in the copy
+        with fork_server():
+            subprocess.run([cr, "exec", str(config(name)), str(session)], cwd=TREE, env=env, check=True)
     elif not args.report_only:
         copy_tree()
         cfg = config(name)
@@ -180,10 +272,11 @@ def main(argv=None) -> int:
         subprocess.run([cr, "init", str(cfg), str(session)], cwd=TREE, env=env, check=True)
         subprocess.run([str(VENV_BIN / "cr-filter-operators"), str(session), str(cfg)], cwd=TREE, env=env,
                        check=True)
-        base = subprocess.run([cr, "baseline", str(cfg)], cwd=TREE, env=env)
-        if base.returncode != 0:
-            sys.exit("the baseline (unmutated) test run fails: fix the tests first")
-        subprocess.run([cr, "exec", str(cfg), str(session)], cwd=TREE, env=env, check=True)
+        with fork_server():
+            base = subprocess.run([cr, "baseline", str(cfg)], cwd=TREE, env=env)
+            if base.returncode != 0:
+                sys.exit("the baseline (unmutated) test run fails: fix the tests first")
+            subprocess.run([cr, "exec", str(cfg), str(session)], cwd=TREE, env=env, check=True)
     report(name)
     return 0
 
