@@ -10,7 +10,7 @@ import pytest
 from fmpy.validation import validate_fmu
 
 from fmus.common.errors import ParameterError
-from fmus.track.reference import Reference, ReferenceParams, read_table
+from fmus.track.reference import Reference, ReferenceParams, ramp, read_table
 from harness import open_fmu
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -200,6 +200,7 @@ BAD_TABLES = [
     ("0,0\n\n1,nan\n", 3, "finite"),
     ("t,y\nx,y\n0,0\n", 2, "is not a number"),
     ("0,0\n1,0\n2,0\n1.5,1\n", 4, "x = 1.5 is not greater than 2 on line 3"),  # the previous point, not the second
+    ("y_ref\n0,0\n1,1\n", 1, "found 1"),  # a header has the two columns' names
 ]
 
 
@@ -291,14 +292,15 @@ def test_reference_defaults_are_the_documented_ones():
 
 
 def test_linear_table_core_slope_on_every_segment(tmp_path):
-    """The core's linear table (array path): psi_ref is each segment's slope / v."""
+    """The core's linear table (array path): psi_ref is each segment's slope / v, from the first
+    point on (the first segment's at the first point itself)."""
     path = tmp_path / "zigzag.csv"
     path.write_text("0,0\n2,1\n3,-1\n5,0.5\n9,0.5\n")
     ref = Reference(ReferenceParams(maneuver=2, profile=0, table_file=str(path)))
-    t = np.array([1.0, 2.5, 4.0, 6.0, 9.5])
+    t = np.array([0.0, 1.0, 2.5, 4.0, 6.0, 9.0, 9.5])  # half-open, as the ramps: [0, 9) has a slope
     y, psi, psi_dot = ref.at(t)
-    np.testing.assert_allclose(y, [0.5, 0.0, -0.25, 0.5, 0.5], atol=1e-15)
-    np.testing.assert_allclose(psi, np.array([0.5, -2.0, 0.75, 0.0, 0.0]) / V, rtol=1e-14, atol=1e-18)
+    np.testing.assert_allclose(y, [0.0, 0.5, 0.0, -0.25, 0.5, 0.5, 0.5], atol=1e-15)
+    np.testing.assert_allclose(psi, np.array([0.5, 0.5, -2.0, 0.75, 0.0, 0.0, 0.0]) / V, rtol=1e-14, atol=1e-18)
     assert np.all(psi_dot == 0.0)
 
 
@@ -343,6 +345,11 @@ def test_table_found_in_the_resources_folder(tmp_path):
     from fmus.track.reference import resolve_table
     (tmp_path / "mine.csv").write_text("0,0\n1,1\n")
     assert resolve_table("mine.csv", str(tmp_path)) == tmp_path / "mine.csv"
+    # the Track's folder inside the resources (the FMU bundles it as resources/<package>/track)
+    bundled = tmp_path / "fmus" / "track" / "tables" / "theirs.csv"
+    bundled.parent.mkdir(parents=True)
+    bundled.write_text("0,0\n1,1\n")
+    assert resolve_table("tables/theirs.csv", str(tmp_path)) == bundled
 
 
 def test_three_point_spline_is_the_natural_one(tmp_path):
@@ -355,3 +362,11 @@ def test_three_point_spline_is_the_natural_one(tmp_path):
     y, psi, psi_dot = ref.at(np.array([0.5, 1.0]))
     assert y[0] == pytest.approx(0.6875, abs=1e-14) and psi[0] == pytest.approx((1.5 - 1.5 * 0.25) / V, rel=1e-12)
     assert psi_dot[1] == pytest.approx(-3.0 / V, rel=1e-12)
+
+
+def test_ramp_refuses_an_unknown_profile():
+    """``ramp`` takes the effective profile (0 linear, 1 quintic): the default (-1) and the
+    spline (2) are resolved before it, so they are errors here, not a quintic by accident."""
+    for bad in (-1, 2):
+        with pytest.raises(ValueError, match=f"unknown profile {bad}"):
+            ramp(bad, np.array([0.5]))

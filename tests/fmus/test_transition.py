@@ -318,3 +318,32 @@ def test_hysteretic_play_operator_remembers_an_error_at_t_S():
                 assert quiet.alpha(t) == a
                 quiet.advance(t, 0.01)
         assert a == pytest.approx(settles, abs=1e-12)
+
+
+def test_the_limits_ends_are_the_documented_ones():
+    """docs/model.md: rate in (0, 1000] 1/s, band in [0, 0.5], alpha_0 in [0, 1], T_g in (0, 60] s,
+    T_eps in (0, 100] N m: each upper end is allowed and the next number above it refused; the
+    closed lower ends (band, alpha_0 = 0) are allowed, the open ones (0) refused."""
+    for name, lo, closed, hi in (("rate", 0.0, False, 1000.0), ("band", 0.0, True, 0.5), ("alpha_0", 0.0, True, 1.0),
+                                 ("T_g", 0.0, False, 60.0), ("T_eps", 0.0, False, 100.0)):
+        TransitionParams(strategy="step", **{name: hi}).validate()
+        bad = [math.nextafter(hi, math.inf)] + ([] if closed else [lo])
+        if closed:
+            TransitionParams(strategy="step", **{name: lo}).validate()
+        for value in bad:
+            with pytest.raises(ParameterError) as info:
+                TransitionParams(strategy="step", **{name: value}).validate()
+            assert info.value.name == name
+
+
+@pytest.mark.parametrize("strategy, target", [("hysteretic", 0.5), ("readiness", 0.2)])
+def test_a_stateful_transition_first_seen_inside_the_window_starts_at_its_target(strategy, target):
+    """A run that starts inside the window (no point before t_S): no previous alpha bounds the
+    first one, which is the target itself (hysteretic without error: the adaptive 0.5;
+    readiness without torque: alpha_0 = 0.2), above the floor 1 - 0.5 (8 - 5) < 0; from there
+    alpha moves at most rate h = 0.005 a step towards the next target (hysteretic: a 1 m error
+    moves it to 0.05)."""
+    tr = Transition(TransitionParams(strategy=strategy))
+    assert tr.alpha(5.0) == target
+    tr.advance(5.0, 0.01)
+    assert tr.alpha(5.01, 1.0, 0.0) == pytest.approx(target - 0.005 if strategy == "hysteretic" else target, abs=1e-15)

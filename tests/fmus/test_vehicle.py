@@ -176,3 +176,24 @@ def test_core_refuses_a_non_finite_initial_state():
         with pytest.raises(ParameterError) as info:
             VehicleModel(VehicleParams(), x0)
         assert info.value.name == f"{name}0"
+
+
+# --- the core without FMU (the mutation run skips the FMU tests above) ----------------------
+def test_core_lateral_acceleration_is_v_times_beta_dot_plus_psi_dot():
+    """a_y = v (beta_dot + psi_dot), beta_dot from the appendix's matrices written out above."""
+    p = VehicleParams()
+    x = np.array([0.01, -0.02, 0.03, 0.5, 0.2, -0.1])
+    A, _ = continuous_model(p)
+    want = p.v * (A[0] @ x + x[1])
+    assert abs(want) > 0.4 and VehicleModel(p, x).lateral_acceleration() == pytest.approx(want, rel=1e-12)
+
+
+@pytest.mark.parametrize("torque", ["T_D", "T_A"])
+def test_core_non_finite_torque_is_named_and_keeps_the_state(torque):
+    model = VehicleModel(VehicleParams())
+    model.step(0.01, 0.2, 0.0)
+    before = model.x.copy()
+    with pytest.raises(ParameterError) as info:
+        model.step(0.01, **{"T_D": 0.1, "T_A": 0.1, torque: math.inf})
+    assert (info.value.name, info.value.kind) == (torque, "input")
+    assert np.array_equal(model.x, before)
