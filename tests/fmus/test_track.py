@@ -334,6 +334,15 @@ def test_distance_table_core(tmp_path):
     np.testing.assert_allclose(psi, [0.0, 1.5 / 60, 1.5 / 60, 0.0], atol=1e-15)  # dy/dd
 
 
+@pytest.mark.parametrize("name", ["t_start", "lc_offset", "dlc_offset", "lc_duration", "dlc_duration", "v",
+                                  "dlc_hold"])
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+def test_non_finite_values_are_refused(name, value):
+    with pytest.raises(ParameterError) as info:
+        ReferenceParams(**{name: value}).validate()
+    assert info.value.name == name
+
+
 @pytest.mark.parametrize("name", ["lc_duration", "dlc_duration", "v"])
 def test_durations_and_speed_must_be_positive(name):
     with pytest.raises(ParameterError) as info:

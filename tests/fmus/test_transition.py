@@ -221,7 +221,7 @@ def test_readiness_of_a_driver_who_never_engages_ends_by_the_floor():
     check_properties(p, alpha)
 
 
-@pytest.mark.parametrize("share", [1.0, 0.5, -1.0])
+@pytest.mark.parametrize("share", [1.0, 0.5, -1.0, 2.0])  # 2: more than the engaged torque, g = 1
 def test_readiness_engagement_is_the_filtered_least_squares_gain(share):
     c, T_g, eps = 1.3, 0.5, 0.1
     p = TransitionParams(strategy="readiness", T_g=T_g, T_eps=eps, rate=0.5)
@@ -347,3 +347,14 @@ def test_a_stateful_transition_first_seen_inside_the_window_starts_at_its_target
     assert tr.alpha(5.0) == target
     tr.advance(5.0, 0.01)
     assert tr.alpha(5.01, 1.0, 0.0) == pytest.approx(target - 0.005 if strategy == "hysteretic" else target, abs=1e-15)
+
+
+def test_readiness_torques_default_to_zero():
+    """advance's torques default to 0 like explicit zeros: a measured torque without the
+    engaged driver's (T_D_nash = 0) measures no engagement, S_DN = S_NN = 0."""
+    p = TransitionParams(strategy="readiness")
+    a, b = Transition(p), Transition(p)
+    for k in range(300, 400):
+        a.advance(k * H, H, 0.0, 0.0, T_D=1.3)
+        b.advance(k * H, H, 0.0, 0.0, 1.3, 0.0)
+    assert a.state == b.state and a.state[3:] == (0.0, 0.0) and a.engagement() == 0.0

@@ -197,3 +197,29 @@ def test_core_non_finite_torque_is_named_and_keeps_the_state(torque):
         model.step(0.01, **{"T_D": 0.1, "T_A": 0.1, torque: math.inf})
     assert (info.value.name, info.value.kind) == (torque, "input")
     assert np.array_equal(model.x, before)
+
+
+def test_core_torques_that_overflow_the_state_are_named_by_their_sum():
+    """Each torque finite, their sum inf (1e308 + 1e308): refused as the input T_D + T_A = inf."""
+    model = VehicleModel(VehicleParams())
+    with pytest.raises(ParameterError) as info:
+        model.step(0.01, 1e308, 1e308)
+    assert (info.value.name, info.value.value) == ("T_D + T_A", math.inf)
+    assert np.array_equal(model.x, np.zeros(6))
+
+
+def test_field_bound_is_the_bound_validate_applies():
+    """field_bound (the FMUs declare their parameters' min from it) is tight: its lower bound is
+    refused where open, and the next number above it is accepted (Cs, Ds may be 0)."""
+    from fmus.common.vehicle_data import field_bound
+    for name in VehicleParams.FIELDS:
+        lo, lo_open, words = field_bound(name)
+        assert (lo, lo_open, words) == ((0.0, False, ">= 0") if name in ("Cs", "Ds") else (0.0, True, "> 0"))
+        VehicleParams(**{name: math.nextafter(lo, math.inf)}).validate()
+        if lo_open:
+            with pytest.raises(ParameterError):
+                VehicleParams(**{name: lo}).validate()
+        else:
+            VehicleParams(**{name: lo}).validate()
+        with pytest.raises(ParameterError):
+            VehicleParams(**{name: math.nextafter(lo, -math.inf)}).validate()
