@@ -211,6 +211,10 @@ def test_bad_table_names_the_file_and_the_line(tmp_path, text, line, reason):
     with pytest.raises(ParameterError) as info:
         read_table(path)
     assert f"{path}, line {line}:" in str(info.value) and reason in str(info.value)
+    assert info.value.value == str(path)  # the value is the file's name as given, else its path
+    with pytest.raises(ParameterError) as info:
+        read_table(path, "bad.csv")
+    assert info.value.value == "bad.csv" and f"{path}, line {line}:" in str(info.value)
 
 
 def test_too_short_or_missing_table(tmp_path):

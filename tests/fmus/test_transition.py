@@ -242,6 +242,8 @@ def test_stateful_strategies_refuse_the_stateless_functions():
         alpha_of(TransitionParams(strategy="readiness"), 4.0)
     with pytest.raises(ParameterError, match="rate = 0.1"):
         TransitionParams(strategy="hysteretic", rate=0.1).validate()  # cannot reach 1 in 5 s
+    with pytest.raises(ParameterError, match=r"must be >= 1/\(t_E - t_S\) = 0.25 1/s"):
+        TransitionParams(strategy="readiness", rate=0.2, t_S=2.0, t_E=6.0).validate()
 
 
 def test_strategy_index_refuses_one_past_the_last_and_negative():
@@ -254,7 +256,7 @@ def test_strategy_index_refuses_one_past_the_last_and_negative():
 def test_errors_default_to_zero():
     """The adaptive transition's errors default to 0 (e_y = e_psi = 0: alpha = 0.5)."""
     p = TransitionParams(strategy="adaptive")
-    assert alpha_of(p, 4.0) == 0.5 and Transition(p).alpha(4.0) == 0.5
+    assert alpha_of(p, 4.0) == 0.5 and Transition(p).alpha(4.0) == 0.5 and p.alpha(4.0) == 0.5
     assert alpha_of(p, 4.0, 0.2) == pytest.approx(0.4) and Transition(p).alpha(4.0, 0.2) == pytest.approx(0.4)
     assert alpha_array(p, np.array([4.0]), 0.2)[0] == pytest.approx(0.4)
 
