@@ -134,6 +134,12 @@ def test_invalid_parameters_are_named(kwargs, name, value):
         assert "0 step, 1 linear, 2 cooperative, 3 sigmoid, 4 exponential, 5 adaptive" in str(info.value)
 
 
+def test_strict_lower_bounds_admit_the_next_number_above():
+    """k > 0 for the sigmoid, lambda > 1 for the exponential (docs/model.md section 5)."""
+    TransitionParams(strategy="sigmoid", k=math.nextafter(0.0, 1.0)).validate()
+    TransitionParams(strategy="exponential", lam=math.nextafter(1.0, 2.0)).validate()
+
+
 def test_strategy_specific_limits_apply_only_to_their_strategy():
     TransitionParams(strategy="linear", lam=0.5, k=-1.0).validate()  # ignored by the linear one
     TransitionParams(strategy="adaptive", k1=-0.5, k2=-2.0).validate()  # signs allowed
@@ -355,8 +361,11 @@ def test_readiness_torques_default_to_zero():
     """advance's torques default to 0 like explicit zeros: a measured torque without the
     engaged driver's (T_D_nash = 0) measures no engagement, S_DN = S_NN = 0."""
     p = TransitionParams(strategy="readiness")
-    a, b = Transition(p), Transition(p)
+    a, b, c, d = Transition(p), Transition(p), Transition(p), Transition(p)
     for k in range(300, 400):
         a.advance(k * H, H, 0.0, 0.0, T_D=1.3)
         b.advance(k * H, H, 0.0, 0.0, 1.3, 0.0)
+        c.advance(k * H, H, 0.0, 0.0, T_D_nash=1.3)  # a driver who does not steer
+        d.advance(k * H, H, 0.0, 0.0, 0.0, 1.3)
     assert a.state == b.state and a.state[3:] == (0.0, 0.0) and a.engagement() == 0.0
+    assert c.state == d.state and c.state[3] == 0.0 and c.state[4] > 1.0 and c.engagement() == 0.0
