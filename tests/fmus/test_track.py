@@ -228,6 +228,16 @@ def test_too_short_or_missing_table(tmp_path):
         Reference(ReferenceParams(maneuver=2))
 
 
+def test_unreadable_table_is_named(tmp_path):
+    """A folder or a file that is not UTF-8: an error naming the file, not a crash."""
+    latin = tmp_path / "latin.csv"
+    latin.write_bytes(b"t,y\n0,0\n1,\xe9\n")
+    for path, error in ((tmp_path, "IsADirectoryError"), (latin, "UnicodeDecodeError")):
+        with pytest.raises(ParameterError, match=f"cannot be read \\({error}\\)") as info:
+            read_table(path)
+        assert info.value.name == "table_file"
+
+
 def _init_errors(track_fmu, **params):
     fmu = open_fmu(track_fmu, "track")
     try:
