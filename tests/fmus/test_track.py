@@ -226,6 +226,8 @@ def test_too_short_or_missing_table(tmp_path):
         Reference(ReferenceParams(maneuver=2, table_file="no/such/file.csv"))
     with pytest.raises(ParameterError, match="table_file = '' is invalid: is empty"):
         Reference(ReferenceParams(maneuver=2))
+    with pytest.raises(ParameterError, match="table_file = '  ' is invalid: is empty"):
+        Reference(ReferenceParams(maneuver=2, table_file="  "))
 
 
 def test_unreadable_table_is_named(tmp_path):
@@ -357,6 +359,13 @@ def test_non_finite_values_are_refused(name, value):
     assert info.value.name == name
 
 
+def test_a_bool_is_not_a_number_of_the_path():
+    for name in ("t_start", "lc_offset", "v", "dlc_hold"):
+        with pytest.raises(ParameterError) as info:
+            ReferenceParams(**{name: True}).validate()
+        assert info.value.name == name
+
+
 @pytest.mark.parametrize("name", ["lc_duration", "dlc_duration", "v"])
 def test_durations_and_speed_must_be_positive(name):
     with pytest.raises(ParameterError) as info:
@@ -382,9 +391,11 @@ def test_three_point_spline_is_the_natural_one(tmp_path):
     path = tmp_path / "three.csv"
     path.write_text("0,0\n1,1\n2,0\n")
     ref = Reference(ReferenceParams(maneuver=2, profile=2, table_file=str(path)))
-    y, psi, psi_dot = ref.at(np.array([0.5, 1.0]))
+    y, psi, psi_dot = ref.at(np.array([0.5, 1.0, 1.5]))
     assert y[0] == pytest.approx(0.6875, abs=1e-14) and psi[0] == pytest.approx((1.5 - 1.5 * 0.25) / V, rel=1e-12)
     assert psi_dot[1] == pytest.approx(-3.0 / V, rel=1e-12)
+    # the last segment is the mirror image: y(1.5) = y(0.5), psi(1.5) = -psi(0.5)
+    assert y[2] == pytest.approx(0.6875, abs=1e-14) and psi[2] == pytest.approx(-psi[0], rel=1e-12)
 
 
 def test_ramp_refuses_an_unknown_profile():

@@ -223,3 +223,9 @@ def test_field_bound_is_the_bound_validate_applies():
             VehicleParams(**{name: lo}).validate()
         with pytest.raises(ParameterError):
             VehicleParams(**{name: math.nextafter(lo, -math.inf)}).validate()
+
+
+def test_core_refuses_an_initial_state_of_another_length():
+    for n in (5, 7):
+        with pytest.raises(ValueError, match=f"6 entries, got shape \\({n},\\)"):
+            VehicleModel(VehicleParams(), np.zeros(n))
