@@ -308,15 +308,15 @@ def test_reference_defaults_are_the_documented_ones():
 
 
 def test_linear_table_core_slope_on_every_segment(tmp_path):
-    """The core's linear table (array path): psi_ref is each segment's slope / v, from the first
-    point on (the first segment's at the first point itself)."""
+    """The core's linear table (array path): psi_ref is each segment's slope / v on [first point,
+    last point): the first segment's at the first point itself, 0 at the last."""
     path = tmp_path / "zigzag.csv"
-    path.write_text("0,0\n2,1\n3,-1\n5,0.5\n9,0.5\n")
+    path.write_text("0,0\n2,1\n3,-1\n5,0.5\n9,2.5\n")
     ref = Reference(ReferenceParams(maneuver=2, profile=0, table_file=str(path)))
     t = np.array([0.0, 1.0, 2.5, 4.0, 6.0, 9.0, 9.5])  # half-open, as the ramps: [0, 9) has a slope
     y, psi, psi_dot = ref.at(t)
-    np.testing.assert_allclose(y, [0.0, 0.5, 0.0, -0.25, 0.5, 0.5, 0.5], atol=1e-15)
-    np.testing.assert_allclose(psi, np.array([0.5, 0.5, -2.0, 0.75, 0.0, 0.0, 0.0]) / V, rtol=1e-14, atol=1e-18)
+    np.testing.assert_allclose(y, [0.0, 0.5, 0.0, -0.25, 1.0, 2.5, 2.5], atol=1e-15)
+    np.testing.assert_allclose(psi, np.array([0.5, 0.5, -2.0, 0.75, 0.5, 0.0, 0.0]) / V, rtol=1e-14, atol=1e-18)
     assert np.all(psi_dot == 0.0)
 
 
@@ -367,10 +367,19 @@ def test_a_bool_is_not_a_number_of_the_path():
 
 
 @pytest.mark.parametrize("name", ["lc_duration", "dlc_duration", "v"])
-def test_durations_and_speed_must_be_positive(name):
+@pytest.mark.parametrize("value", [0.0, -1.0])
+def test_durations_and_speed_must_be_positive(name, value):
     with pytest.raises(ParameterError) as info:
-        ReferenceParams(**{name: 0.0}).validate()
+        ReferenceParams(**{name: value}).validate()
     assert info.value.name == name
+
+
+def test_the_spline_is_for_tables_only():
+    for maneuver in (0, 1):
+        with pytest.raises(ParameterError, match="applies to the table") as info:
+            ReferenceParams(maneuver=maneuver, profile=2).validate()
+        assert info.value.name == "profile"
+    ReferenceParams(maneuver=2, profile=2).validate()
 
 
 def test_table_found_in_the_resources_folder(tmp_path):

@@ -369,3 +369,9 @@ def test_readiness_torques_default_to_zero():
         d.advance(k * H, H, 0.0, 0.0, 0.0, 1.3)
     assert a.state == b.state and a.state[3:] == (0.0, 0.0) and a.engagement() == 0.0
     assert c.state == d.state and c.state[3] == 0.0 and c.state[4] > 1.0 and c.engagement() == 0.0
+
+
+def test_hysteretic_target_weighs_both_errors_as_the_adaptive_one():
+    """e_y = 0.1 m, e_psi = 0.05 rad: A = 1 - (0.5 + |0.5 * 0.1 + 2 * 0.05|) = 0.35; the play
+    operator from 0.5 with band 0.05 gives 0.4, the first alpha of a run started at 5 s."""
+    assert Transition(TransitionParams(strategy="hysteretic")).alpha(5.0, 0.1, 0.05) == pytest.approx(0.4, abs=1e-15)
