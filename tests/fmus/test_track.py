@@ -222,6 +222,9 @@ def test_too_short_or_missing_table(tmp_path):
     path.write_text("t,y\n0,1\n")
     with pytest.raises(ParameterError, match="at least 2 points"):
         read_table(path)
+    path.write_text("t,y\n0,1\n2,3\n")  # two are enough
+    x, y = read_table(path)
+    assert x.tolist() == [0.0, 2.0] and y.tolist() == [1.0, 3.0]
     with pytest.raises(ParameterError, match="file not found"):
         Reference(ReferenceParams(maneuver=2, table_file="no/such/file.csv"))
     with pytest.raises(ParameterError, match="table_file = '' is invalid: is empty"):
@@ -309,14 +312,14 @@ def test_reference_defaults_are_the_documented_ones():
 
 def test_linear_table_core_slope_on_every_segment(tmp_path):
     """The core's linear table (array path): psi_ref is each segment's slope / v on [first point,
-    last point): the first segment's at the first point itself, 0 at the last."""
+    last point): the first segment's at the first point itself, 0 at the last and before the first."""
     path = tmp_path / "zigzag.csv"
     path.write_text("0,0\n2,1\n3,-1\n5,0.5\n9,2.5\n")
     ref = Reference(ReferenceParams(maneuver=2, profile=0, table_file=str(path)))
-    t = np.array([0.0, 1.0, 2.5, 4.0, 6.0, 9.0, 9.5])  # half-open, as the ramps: [0, 9) has a slope
+    t = np.array([-1.0, 0.0, 1.0, 2.5, 4.0, 6.0, 9.0, 9.5])  # half-open, as the ramps: [0, 9) has a slope
     y, psi, psi_dot = ref.at(t)
-    np.testing.assert_allclose(y, [0.0, 0.5, 0.0, -0.25, 1.0, 2.5, 2.5], atol=1e-15)
-    np.testing.assert_allclose(psi, np.array([0.5, 0.5, -2.0, 0.75, 0.5, 0.0, 0.0]) / V, rtol=1e-14, atol=1e-18)
+    np.testing.assert_allclose(y, [0.0, 0.0, 0.5, 0.0, -0.25, 1.0, 2.5, 2.5], atol=1e-15)
+    np.testing.assert_allclose(psi, np.array([0.0, 0.5, 0.5, -2.0, 0.75, 0.5, 0.0, 0.0]) / V, rtol=1e-14, atol=1e-18)
     assert np.all(psi_dot == 0.0)
 
 
@@ -372,6 +375,13 @@ def test_durations_and_speed_must_be_positive(name, value):
     with pytest.raises(ParameterError) as info:
         ReferenceParams(**{name: value}).validate()
     assert info.value.name == name
+
+
+def test_the_hold_may_be_zero_not_negative():
+    ReferenceParams(maneuver=1, dlc_hold=0.0).validate()
+    with pytest.raises(ParameterError) as info:
+        ReferenceParams(maneuver=1, dlc_hold=-1.0).validate()
+    assert info.value.name == "dlc_hold"
 
 
 def test_the_spline_is_for_tables_only():
