@@ -142,8 +142,9 @@ def test_strict_lower_bounds_admit_the_next_number_above():
 
 def test_strategy_specific_limits_apply_only_to_their_strategy():
     TransitionParams(strategy="linear", lam=0.5, k=-1.0).validate()  # ignored by the linear one
-    for later in ("exponential", "adaptive", "hysteretic", "readiness"):  # k is the sigmoid's only
-        TransitionParams(strategy=later, k=-1.0).validate()
+    TransitionParams(strategy="exponential", k=-1.0).validate()  # k bounds the sigmoid only
+    for later in ("adaptive", "hysteretic", "readiness"):  # lambda the exponential only
+        TransitionParams(strategy=later, k=-1.0, lam=0.5).validate()
     TransitionParams(strategy="adaptive", k1=-0.5, k2=-2.0).validate()  # signs allowed
 
 
