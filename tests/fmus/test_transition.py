@@ -374,7 +374,9 @@ def test_readiness_torques_default_to_zero():
     assert c.state == d.state and c.state[3] == 0.0 and c.state[4] > 1.0 and c.engagement() == 0.0
 
 
-def test_hysteretic_target_weighs_both_errors_as_the_adaptive_one():
-    """e_y = 0.1 m, e_psi = 0.05 rad: A = 1 - (0.5 + |0.5 * 0.1 + 2 * 0.05|) = 0.35; the play
-    operator from 0.5 with band 0.05 gives 0.4, the first alpha of a run started at 5 s."""
-    assert Transition(TransitionParams(strategy="hysteretic")).alpha(5.0, 0.1, 0.05) == pytest.approx(0.4, abs=1e-15)
+@pytest.mark.parametrize("e_y, e_psi, alpha", [(0.1, 0.05, 0.4), (2.0, 0.0, 0.05)])
+def test_hysteretic_target_is_the_adaptive_value_through_the_play_operator(e_y, e_psi, alpha):
+    """The first alpha of a run started at 5 s, from the play operator's 0.5 with band 0.05:
+    e_y = 0.1 m, e_psi = 0.05 rad: A = 1 - (0.5 + |0.5 * 0.1 + 2 * 0.05|) = 0.35, so 0.4;
+    e_y = 2 m: A = 1 - min(0.5 + 1, 1) = 0 (not negative), so 0.05."""
+    assert Transition(TransitionParams(strategy="hysteretic")).alpha(5.0, e_y, e_psi) == pytest.approx(alpha, abs=1e-15)
