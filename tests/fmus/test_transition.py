@@ -345,6 +345,7 @@ def test_the_limits_ends_are_the_documented_ones():
             with pytest.raises(ParameterError) as info:
                 TransitionParams(strategy="step", **{name: value}).validate()
             assert info.value.name == name
+            assert info.value.reason.startswith(f"must be in {'[' if closed else '('}0, {hi:g}]")
 
 
 @pytest.mark.parametrize("strategy, target", [("hysteretic", 0.5), ("readiness", 0.2)])
