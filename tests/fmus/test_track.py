@@ -322,6 +322,7 @@ def test_linear_table_core_slope_on_every_segment(tmp_path):
     np.testing.assert_allclose(y, [0.0, 0.0, 0.5, 0.0, -0.25, 1.0, 2.5, 2.5], atol=1e-15)
     np.testing.assert_allclose(psi, np.array([0.0, 0.5, 0.5, -2.0, 0.75, 0.5, 0.0, 0.0]) / V, rtol=1e-14, atol=1e-18)
     assert np.all(psi_dot == 0.0)
+    assert ref.at(1.0) == pytest.approx((0.5, 0.5 / V, 0.0), rel=1e-14)  # one float: the same table
 
 
 @pytest.mark.parametrize("profile, tol", [(-1, (2e-3, 2e-3, 4e-2)), (2, (1e-4, 5e-5, 1e-3))])
@@ -424,3 +425,16 @@ def test_ramp_refuses_an_unknown_profile():
     for bad in (-1, 2):
         with pytest.raises(ValueError, match=f"unknown profile {bad}"):
             ramp(bad, np.array([0.5]))
+
+
+def test_four_point_spline_is_the_cubic_through_them(tmp_path):
+    """Not-a-knot through 4 points of y = x^3 is that cubic itself (the natural spline would
+    bend it straight at the ends): y, y' / v and y'' / v at 0.5 and 1.5 s."""
+    path = tmp_path / "cubic.csv"
+    path.write_text("0,0\n1,1\n2,8\n3,27\n")
+    ref = Reference(ReferenceParams(maneuver=2, profile=2, table_file=str(path)))
+    t = np.array([0.5, 1.5])
+    y, psi, psi_dot = ref.at(t)
+    np.testing.assert_allclose(y, t**3, rtol=1e-12)
+    np.testing.assert_allclose(psi, 3 * t**2 / V, rtol=1e-12)
+    np.testing.assert_allclose(psi_dot, 6 * t / V, rtol=1e-12)
