@@ -201,6 +201,7 @@ BAD_TABLES = [
     ("t,y\nx,y\n0,0\n", 2, "is not a number"),
     ("0,0\n1,0\n2,0\n1.5,1\n", 4, "x = 1.5 is not greater than 2 on line 3"),  # the previous point, not the second
     ("y_ref\n0,0\n1,1\n", 1, "found 1"),  # a header has the two columns' names
+    ("t,y,z\n0,0\n1,1\n", 1, "found 3"),
     ("0,0\nt,y\n1,1\n", 2, "field 1 is not a number"),  # a header only before the first point
 ]
 
