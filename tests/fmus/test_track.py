@@ -378,6 +378,7 @@ def test_durations_and_speed_must_be_positive(name, value):
     with pytest.raises(ParameterError) as info:
         ReferenceParams(**{name: value}).validate()
     assert info.value.name == name
+    ReferenceParams(**{name: 0.25}).validate()  # any positive value, not only those above 1
 
 
 def test_the_hold_may_be_zero_not_negative():

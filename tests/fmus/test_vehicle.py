@@ -142,8 +142,9 @@ def test_core_caches_discrete_matrices_per_step_size():
     first = model.discrete(0.01)
     assert model.discrete(0.01) is first
     assert model.discrete(0.02) is not first
-    with pytest.raises(ParameterError, match="step_size"):
-        model.discrete(-0.01)
+    for bad in (-0.01, 0.0, math.nan, math.inf):
+        with pytest.raises(ParameterError, match="step_size"):
+            model.discrete(bad)
 
 
 def test_core_validates_every_vehicle_datum():
