@@ -27,7 +27,7 @@ test: fmus chromium
 	$(PY) -m pytest -q $(PYTEST_ARGS)
 
 # mutation run over the model cores (cosmic-ray, on a copy of the tree in .mutation/; not in CI;
-# an hour or more on two cores): the score and the surviving mutants, see docs/testing.md
+# about 35 minutes on one loaded core): the score and the surviving mutants, see docs/testing.md
 mutation: fmus
 	$(PY) -m pip install --quiet -e '.[test,mutation]'
 	nice $(PY) build/mutation.py $(MUTATION_ARGS)
