@@ -1462,11 +1462,20 @@ static FrontState *front_state(Front *f, const char *fn, fmi2FMUstate state)
     return s;
 }
 
-/* Wrap a facade state object (a new reference, or NULL after an error) for the host */
+/* Wrap a facade state object (a new reference, or NULL after an error) for the host. A call
+ * that logged an error, or whose facade returned None (it refused, having logged why), gives
+ * the host no state: the object is released here and *state is left as it was, because a host
+ * frees no state after fmi2Error. GIL held. */
 static fmi2Status wrap_state(Front *f, const char *fn, PyObject *object, State phase, fmi2FMUstate *state)
 {
     FrontState *s;
     if (object == NULL) return fmi2Error;
+    if (object == g_none || f->worst >= fmi2Error) {
+        if (object == g_none && f->worst < fmi2Error)
+            front_logf(f, fmi2Error, "%s failed: the facade gave no state", fn);
+        Py.DecRef(object);
+        return fmi2Error;
+    }
     if ((s = (FrontState *)malloc(sizeof *s)) == NULL) {
         Py.DecRef(object);
         front_logf(f, fmi2Error, "%s failed: out of memory", fn);
@@ -1604,11 +1613,14 @@ EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[
         front_logf(f, fmi2Error, "fmi2DeSerializeFMUstate refused: NULL state or buffer");
         return fmi2Error;
     }
-    if (size < 8 || memcmp(bytes, STATE_HEADER, 4) != 0 || (unsigned char)bytes[4] > S_TERMINATED) {
+    if (size < 8 || memcmp(bytes, STATE_HEADER, 4) != 0 || (unsigned char)bytes[4] > S_TERMINATED ||
+        bytes[5] != 0 || bytes[6] != 0 || bytes[7] != 0) {
         front_logf(f, fmi2Error, "fmi2DeSerializeFMUstate refused: %zu bytes that are not a "
-                   "serialised state of this FMU (no TKS1 header)", size);
+                   "serialised state of this FMU (no TKS1 header with a known phase)", size);
         return fmi2Error;
     }
+    /* the rest is parsed and checked against this FMU's layout by the facade, here: bytes
+     * that do not fit are refused now, not at fmi2SetFMUstate */
     gil = Py.GILState_Ensure();
     args[0] = Py.Bytes_FromStringAndSize(bytes + 8, (ptrdiff_t)(size - 8));
     object = call(f, "fmi2DeSerializeFMUstate", M_FROM_BYTES, args, 1);

@@ -23,7 +23,8 @@ that all five FMUs share lives here, once:
   (the core, clocks, caches and refused parameters included: everything in the instance's
   ``__dict__`` but FMI plumbing and the instance's identity, see :data:`_NOT_STATE`), and
   serialise to bytes that are data, never code (:mod:`.state_codec`: plain values and
-  numeric arrays, set back onto a core this FMU rebuilds itself from the state's parameters).
+  numeric arrays, set back onto a core this FMU rebuilds itself from the state's parameters,
+  when the bytes are deserialised: bytes that do not fit are refused by fmi2DeSerializeFMUstate).
 """
 from __future__ import annotations
 
@@ -409,9 +410,9 @@ class Slave(Fmi2Slave):
             var.setter(value)
 
     # ------------------------------------------------------------------ FMU state
-    # pythonfmu calls these from fmi2GetFMUstate / fmi2SetFMUstate / fmi2(De)SerializeFMUstate.
-    # An exception here would be fmi2Fatal (the instance destroyed): expected failures are
-    # logged as errors instead (the front returns fmi2Error) and the instance is unchanged.
+    # The front calls these from fmi2GetFMUstate / fmi2SetFMUstate / fmi2(De)SerializeFMUstate.
+    # An exception here would reach the host as a traceback: expected failures are logged as
+    # one-line errors instead (the front returns fmi2Error) and the instance is unchanged.
     def _state_owner(self) -> tuple:
         return (type(self).__name__, STATE_FORMAT)
 
@@ -440,84 +441,84 @@ class Slave(Fmi2Slave):
         return self._snapshot()
 
     def _set_fmu_state(self, state) -> None:
-        if isinstance(state, state_codec.Decoded):
-            try:
-                self._restore_decoded(state)
-            except (state_codec.StateError, ParameterError) as e:
-                self._error(f"fmi2SetFMUstate refused: {e}; the instance is unchanged")
-            except Exception as e:  # make_core failed on the state's parameters
-                self._error(f"fmi2SetFMUstate refused: {type(e).__name__}: {e}; the instance is unchanged")
-            return
         self._restore(state)
 
-    # pythonfmu calls these two on the class (no instance to log to): a failure to decode is
-    # carried to fmi2SetFMUstate, which refuses it with an error (never an exception: fatal)
     @staticmethod
     def _fmu_state_to_bytes(state: dict) -> bytes:
         """The bytes of a state (:mod:`.state_codec`: plain values and numeric arrays, no code)."""
         owner = state.get(_STATE_OWNER, ("?",))[0]
         return state_codec.encode(str(owner), {k: v for k, v in state.items() if k != _STATE_OWNER})
 
-    @staticmethod
-    def _fmu_state_from_bytes(data: bytes):
-        """The parsed state of ``data`` (checked and applied by :meth:`_set_fmu_state`), or
-        a refusal that :meth:`_set_fmu_state` reports."""
+    def _fmu_state_from_bytes(self, data) -> Optional[dict]:
+        """The state of ``data``, parsed and checked against this FMU's layout here, at
+        fmi2DeSerializeFMUstate: a state as :meth:`_get_fmu_state` makes it (so that
+        fmi2SetFMUstate of it cannot fail), or None after logging why the bytes are refused
+        (the front then returns fmi2Error and no state). The instance is unchanged either way."""
         try:
-            return state_codec.decode(data)
-        except Exception as e:  # StateError, or anything unforeseen: never fmi2Fatal
-            return {_STATE_OWNER: f"undecodable bytes ({e})"}
+            return self._state_from_decoded(state_codec.decode(data))
+        except (state_codec.StateError, ParameterError) as e:
+            why = str(e)
+        except Exception as e:  # make_core failed on the state's parameters, or a bug: no traceback
+            why = f"{type(e).__name__}: {e}"
+        self._error(f"fmi2DeSerializeFMUstate refused: {len(data)} bytes that are not a state of "
+                    f"this {type(self).__name__}: {why.splitlines()[0] if why else '?'}; the instance is unchanged")
+        return None
 
-    def _restore_decoded(self, decoded: "state_codec.Decoded") -> None:
-        """Set a state decoded from bytes, checked against this FMU's own layout: the
-        parameters are checked as a setter would, the core is rebuilt from them by
-        ``make_core`` and the state's values are written into that fresh core (objects are
-        never created from the bytes). On any mismatch the instance is unchanged."""
+    def _twin(self) -> "Slave":
+        """A private copy of this instance to build a state on: the FMI plumbing and the
+        identity shared (the log queue too), the state deep-copied, its own value buffer."""
+        twin = object.__new__(type(self))
+        twin.__dict__.update({k: v for k, v in self.__dict__.items() if k in _NOT_STATE})
+        twin.__dict__.update(copy.deepcopy({k: v for k, v in self.__dict__.items() if k not in _NOT_STATE}))
+        twin._fmi_view = memoryview(twin._fmi_values)
+        return twin
+
+    def _state_from_decoded(self, decoded: "state_codec.Decoded") -> dict:
+        """The state of ``decoded``, checked against this FMU's own layout on a twin of the
+        instance: the parameters are checked as a setter would, the core is rebuilt from them
+        by ``make_core`` and the state's values are written into that fresh core (objects are
+        never created from the bytes). Raises StateError or ParameterError on any mismatch."""
         if decoded.owner != type(self).__name__:
             raise state_codec.StateError(f"the state belongs to {decoded.owner[:60]!r}, not to "
                                          f"{type(self).__name__!r}")
         tree = decoded.tree
         if _NOT_STATE & set(tree):
             raise state_codec.StateError(f"attributes {sorted(_NOT_STATE & set(tree))} are not state")
-        keep = {k: v for k, v in self.__dict__.items() if k not in _NOT_STATE}
-        # arrays are written in place (views of the value buffer must stay valid): their content too
-        contents = {k: v.copy() for k, v in keep.items() if isinstance(v, np.ndarray)}
-        try:
-            # the plain values first (the value buffer of the Reals, the other parameters):
-            # the core is built from the parameters they hold
-            for k, node in tree.items():
-                if isinstance(node, (type(None), bool, int, float, str)) or \
-                        (isinstance(node, dict) and set(node) <= {"array", "scalar", "value"}):
-                    if k in self.__dict__ and not state_codec.is_object(self.__dict__[k]):
-                        setattr(self, k, state_codec.apply(self.__dict__[k], node, decoded, k, []))
-            for name, meta in self._meta.items():
-                var = next((v for v in self.vars.values() if v.name == name), None)
-                if var is None or var.causality != Fmi2Causality.parameter:
-                    continue
-                value = getattr(self, name)
-                want = {"Real": (int, float), "Integer": (int,), "String": (str,), "Boolean": (bool,)}.get(meta.kind, ())
-                if (isinstance(value, bool) != (meta.kind == "Boolean")) or not isinstance(value, want):
-                    raise state_codec.StateError(f"parameter {name}: {str(value)[:40]!r} is no {meta.kind}")
-                if meta.check is not None:
-                    meta.check(name, value)
-            if isinstance(tree.get("core"), dict) and "object" in tree["core"]:
-                self.core = self.make_core()
-            own = {k: v for k, v in self.__dict__.items() if k not in _NOT_STATE}
-            template = copy.deepcopy({k: v for k, v in own.items() if not isinstance(v, np.ndarray)})
-            template.update({k: v for k, v in own.items() if isinstance(v, np.ndarray)})
-            unknown = set(tree) - set(template)
-            if unknown:
-                raise state_codec.StateError(f"attributes {sorted(map(str, unknown))[:6]} are not this FMU's")
-            new, dropped = state_codec.apply_fields(template, tree, decoded, "", [])
-        except BaseException:
-            for k in [k for k in self.__dict__ if k not in _NOT_STATE]:
-                delattr(self, k)
-            self.__dict__.update(keep)
-            for k, v in contents.items():
-                keep[k][...] = v
-            raise
+        twin = self._twin()
+        # the plain values first (the value buffer of the Reals, the other parameters): the core
+        # is built from the parameters they hold
+        for k, node in tree.items():
+            if isinstance(node, (type(None), bool, int, float, str)) or \
+                    (isinstance(node, dict) and set(node) <= {"array", "scalar", "value"}):
+                if k in twin.__dict__ and not state_codec.is_object(twin.__dict__[k]):
+                    setattr(twin, k, state_codec.apply(twin.__dict__[k], node, decoded, k, []))
+        if len(twin._fmi_values) != len(self._fmi_values):
+            raise state_codec.StateError(f"_fmi_values: {len(twin._fmi_values)} values where this FMU "
+                                         f"has {len(self._fmi_values)}")
+        twin._fmi_view = memoryview(twin._fmi_values)
+        for name, meta in self._meta.items():
+            var = next((v for v in self.vars.values() if v.name == name), None)
+            if var is None or var.causality != Fmi2Causality.parameter:
+                continue
+            value = getattr(twin, name)
+            want = {"Real": (int, float), "Integer": (int,), "String": (str,), "Boolean": (bool,)}.get(meta.kind, ())
+            if (isinstance(value, bool) != (meta.kind == "Boolean")) or not isinstance(value, want):
+                raise state_codec.StateError(f"parameter {name}: {str(value)[:40]!r} is no {meta.kind}")
+            if meta.check is not None:
+                meta.check(name, value)
+        if isinstance(tree.get("core"), dict) and "object" in tree["core"]:
+            twin.core = twin.make_core()
+        own = {k: v for k, v in twin.__dict__.items() if k not in _NOT_STATE}
+        unknown = set(tree) - set(own)
+        if unknown:
+            raise state_codec.StateError(f"attributes {sorted(map(str, unknown))[:6]} are not this FMU's")
+        new, dropped = state_codec.apply_fields(own, tree, decoded, "", [])
         for k in dropped:
-            delattr(self, k)
-        self.__dict__.update(new)
+            delattr(twin, k)
+        twin.__dict__.update(new)
+        state = {k: v for k, v in twin.__dict__.items() if k not in _NOT_STATE}  # the twin's own
+        state[_STATE_OWNER] = self._state_owner()
+        return state
 
     # ------------------------------------------------------------ model description
     def to_xml(self, model_options: dict = dict()) -> Element:

@@ -183,13 +183,13 @@ def test_a_state_of_another_fmu_is_an_error_not_a_crash(built_fmus):
         v.initialize()
         t.initialize()
         blob = t.slave.serializeFMUstate(t.slave.getFMUstate())
-        st = v.slave.deSerializeFMUstate(blob)
+        # refused where the bytes are read: the host gets fmi2Error and no state to set or free
         with pytest.raises(FMICallException) as e:
-            v.slave.setFMUstate(st)
+            v.slave.deSerializeFMUstate(blob)
         assert e.value.status == 3
-        assert any("fmi2SetFMUstate refused" in m and "Track" in m for m in v.errors()), v.log
+        assert any("fmi2DeSerializeFMUstate refused" in m and "'Track'" in m for m in v.errors()), v.log
         with pytest.raises(FMICallException) as e:
-            v.slave.setFMUstate(v.slave.deSerializeFMUstate(b"not a state"))
+            v.slave.deSerializeFMUstate(b"not a state")
         assert e.value.status == 3
         v.slave.doStep(0.0, 0.01)  # still usable
     finally:

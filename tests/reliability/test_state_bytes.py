@@ -3,12 +3,16 @@
 A host may store a serialised FMU state and load it from anywhere, so
 ``fmi2DeSerializeFMUstate`` + ``fmi2SetFMUstate`` must not run or construct anything from
 the bytes. A pickle payload behind the front's ``TKS1`` header used to run (and return
-fmi2OK); now it is refused with fmi2Error and runs nothing. Hypothesis feeds random bytes
-and mutations of a real state (bit flips, cuts, splices, edited JSON): every call either
-succeeds or returns fmi2Error (never fmi2Fatal, never a crash), and the instance steps on.
-The codec alone (``fmus.common.state_codec``) is tried the same way without FMI."""
+fmi2OK); now it is refused with fmi2Error and runs nothing. Bytes are parsed and checked
+against the FMU's own layout by ``fmi2DeSerializeFMUstate`` itself: bytes that do not fit are
+refused there (fmi2Error, one error line, no state handed out), and a state it hands out
+always sets. Hypothesis feeds random bytes and mutations of a real state (bit flips, cuts,
+splices, edited JSON), with logging on and off: every call either succeeds or returns
+fmi2Error (never fmi2Fatal, never a crash), and the instance steps on. The codec alone
+(``fmus.common.state_codec``) is tried the same way without FMI."""
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import pickle
@@ -55,21 +59,24 @@ def good_blob(vehicle):
 
 
 def _try(fmu, blob: bytes) -> str:
-    """Deserialise and set ``blob``: "ok" or "error" (fmi2Error); anything else fails."""
+    """Deserialise and set ``blob``: "ok", or "error" when fmi2DeSerializeFMUstate refuses it
+    (fmi2Error, one error line naming the call, and no state for the host to free). A state
+    that deserialises must set: anything else fails."""
+    state = ctypes.c_void_p()
+    n_log = len(fmu.log)
     try:
-        state = fmu.slave.deSerializeFMUstate(blob)
+        fmu.slave.deSerializeFMUstate(blob, state)
     except FMICallException as e:
         assert e.status == 3, (e.status, blob[:40])
+        assert state.value is None, "a refused state was handed out (the host would leak it)"
+        new = [m for s, m in fmu.log[n_log:] if s == "error"]
+        assert len(new) == 1 and "fmi2DeSerializeFMUstate refused" in new[0] and "\n" not in new[0], new
         return "error"
     try:
-        fmu.slave.setFMUstate(state)
-        outcome = "ok"
-    except FMICallException as e:
-        assert e.status == 3, (e.status, blob[:40])
-        outcome = "error"
+        fmu.slave.setFMUstate(state)  # raises on fmi2Error: a deserialised state always sets
     finally:
         fmu.slave.freeFMUstate(state)
-    return outcome
+    return "ok"
 
 
 def _still_steps(fmu) -> None:
@@ -83,7 +90,7 @@ def test_a_pickle_payload_runs_nothing_and_is_refused(vehicle, tmp_path):
         assert _try(vehicle, payload) == "error"
         assert not marker.exists(), "the state bytes ran code"
         tally("FMU state: pickle payload refused, nothing run")
-    assert any("fmi2SetFMUstate refused" in m and "not a takeover-cosim FMU state" in m
+    assert any("fmi2DeSerializeFMUstate refused" in m and "not a takeover-cosim FMU state" in m
                for m in vehicle.errors()), vehicle.log[-3:]
     _still_steps(vehicle)
 
@@ -151,6 +158,8 @@ def test_crafted_states_that_fit_the_grammar_are_checked_against_the_layout(vehi
 @given(data=st.data())
 def test_random_and_mutated_bytes_give_ok_or_error_never_fatal(vehicle, good_blob, data):
     how = data.draw(st.sampled_from(["random", "flip", "cut", "splice", "json"]))
+    logging = data.draw(st.booleans())  # errors reach the host either way
+    vehicle.slave.setDebugLogging(logging, [])
     blob = bytearray(good_blob)
     if how == "random":
         blob = bytearray(FRONT_HEADER + data.draw(st.binary(max_size=400)))
@@ -172,10 +181,38 @@ def test_random_and_mutated_bytes_give_ok_or_error_never_fatal(vehicle, good_blo
                                                                                  "list", "dict", "same"]), c,
                                                                 max_size=2), max_leaves=6))
         blob = bytearray(_with_header(head, arrays))
-    _try(vehicle, bytes(blob))  # ok (a mutation that is still a state: a flipped digit of a value) or error
+    # ok (a mutation that is still a state: a flipped digit of a value) or refused at
+    # fmi2DeSerializeFMUstate, never at fmi2SetFMUstate
+    outcome = _try(vehicle, bytes(blob))
     assert _try(vehicle, good_blob) == "ok"  # the instance takes a good state afterwards
     _still_steps(vehicle)
-    tally(f"FMU state: {how} bytes -> ok or fmi2Error, instance alive")
+    vehicle.slave.setDebugLogging(True, [])
+    tally(f"FMU state: {how} bytes -> {'set' if outcome == 'ok' else 'refused at deserialise'}, instance alive")
+
+
+def test_the_state_of_another_fmu_is_refused_at_deserialise(fmus):
+    """Each FMU's real state sets into a fresh instance of the same FMU and is refused by
+    every other FMU's fmi2DeSerializeFMUstate, naming the state's owner; both instances go on."""
+    opened = {name: open_fmu(path, name.lower()) for name, path in sorted(fmus.items())}
+    try:
+        blobs = {}
+        for name, fmu in opened.items():
+            fmu.initialize()
+            state = fmu.slave.getFMUstate()
+            blobs[name] = bytes(fmu.slave.serializeFMUstate(state))
+            fmu.slave.freeFMUstate(state)
+        for owner, blob in blobs.items():
+            for name, fmu in opened.items():
+                assert _try(fmu, blob) == ("ok" if name == owner else "error"), (owner, name)
+                if name != owner:
+                    assert f"belongs to '{owner}', not to '{name}'" in fmu.errors()[-1], fmu.errors()[-1]
+                tally("FMU state: another FMU's state refused at deserialise" if name != owner
+                      else "FMU state: its own state sets")
+        for fmu in opened.values():
+            fmu.slave.doStep(0.0, 0.01)
+    finally:
+        for fmu in opened.values():
+            fmu.close()
 
 
 @settings(max_examples=300, deadline=None, derandomize=True)
