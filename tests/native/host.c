@@ -15,7 +15,12 @@
  * steps from t_k. --rollback K takes the FMU state at tick K (fmi2GetFMUstate, then
  * fmi2SerializeFMUstate into a buffer and fmi2FreeFMUstate), runs on to --stop, then
  * restores it (fmi2DeSerializeFMUstate, fmi2SetFMUstate) and runs ticks K.. again, printing
- * a line "rollback" and the rows again. --bench N times N fmi2GetReal
+ * a line "rollback" and the rows again. --states FILE, after initialization, deserialises each
+ * record of FILE (a 4-byte little-endian length, then that many bytes) and prints "state K ok"
+ * (fmi2DeSerializeFMUstate and fmi2SetFMUstate of it returned fmi2OK, and the state was freed) or
+ * "state K error" (fmi2DeSerializeFMUstate returned fmi2Error and handed out no state) before the
+ * rows; anything else (a state handed out with fmi2Error, a state that deserialises but does
+ * not set, fmi2Fatal) exits with status 3. --bench N times N fmi2GetReal
  * calls of the outputs and N fmi2DoStep calls afterwards and prints microseconds per call to
  * stderr. Exit status: 0 ok, 1 usage or loading, 2 fmi2Instantiate returned NULL, 3 a call
  * failed.
@@ -38,6 +43,7 @@ static int int_value[MAX_VARS];
 static size_t n_set = 0, n_out = 0, n_int = 0, n_in = 0;
 static double step = 0.01, stop = 1.0;
 static long bench = 0, rollback = -1;
+static const char *states_file = NULL;
 static double *in_rows = NULL; /* n_rows x n_in */
 static long n_rows = 0;
 
@@ -148,6 +154,8 @@ static int option(const char *key, const char *value)
         int_value[n_int++] = (int)strtol(eq + 1, NULL, 10);
     } else if (strcmp(key, "--input") == 0) {
         return read_inputs(value);
+    } else if (strcmp(key, "--states") == 0) {
+        states_file = value;
     } else if (strcmp(key, "--rollback") == 0) {
         rollback = strtol(value, NULL, 10);
     } else if (strcmp(key, "--out") == 0) {
@@ -256,6 +264,37 @@ int main(int argc, char **argv)
     for (j = 0; j < n_int; j++) CHECK(SetInteger(c, &int_vr[j], 1, &int_value[j]));
     CHECK(ExitInitializationMode(c));
 
+    if (states_file != NULL) { /* bytes from anywhere: each refused or set, the instance goes on */
+        FILE *fp = fopen(states_file, "rb");
+        unsigned char len[4];
+        long record = 0;
+        if (fp == NULL) { fprintf(stderr, "host: cannot read %s\n", states_file); return 1; }
+        while (fread(len, 1, 4, fp) == 4) {
+            size_t n = (size_t)len[0] | (size_t)len[1] << 8 | (size_t)len[2] << 16 | (size_t)len[3] << 24;
+            fmi2Byte *buf = malloc(n ? n : 1);
+            fmi2Status st;
+            if (buf == NULL || fread(buf, 1, n, fp) != n) {
+                fprintf(stderr, "host: record %ld of %s is truncated\n", record, states_file);
+                return 1;
+            }
+            fmu_state = NULL;
+            st = DeSerializeFMUstate(c, buf, n, &fmu_state);
+            free(buf);
+            if (st == fmi2OK) {
+                CHECK(SetFMUstate(c, fmu_state));
+                CHECK(FreeFMUstate(c, &fmu_state));
+                printf("state %ld ok\n", record);
+            } else if (st == fmi2Error && fmu_state == NULL) {
+                printf("state %ld error\n", record);
+            } else {
+                fprintf(stderr, "host: state %ld: fmi2DeSerializeFMUstate returned %s%s\n", record,
+                        STATUS[st < 6 ? st : 5], fmu_state ? " and handed out a state" : "");
+                return 3;
+            }
+            record++;
+        }
+        fclose(fp);
+    }
     printf("time");
     for (j = 0; j < n_out; j++) printf(",%u", out_vr[j]);
     printf("\n");
