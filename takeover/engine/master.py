@@ -30,7 +30,6 @@ from __future__ import annotations
 import ctypes
 import math
 import shutil
-import tempfile
 import time as _time
 from collections import deque
 from ctypes import POINTER, c_double, c_int, c_uint
@@ -86,6 +85,7 @@ def extracted(fmu_path: Path) -> str:
     import atexit
     import hashlib
 
+    from . import tempdirs
     from .archive import check_archive, extract
 
     fmu_path = Path(fmu_path).resolve()
@@ -96,7 +96,7 @@ def extracted(fmu_path: Path) -> str:
     if folder is None or not Path(folder).is_dir():
         if not _EXTRACTED:
             atexit.register(lambda: [shutil.rmtree(d, ignore_errors=True) for d in _EXTRACTED.values()])
-        into = tempfile.mkdtemp(prefix=f"takeover-{fmu_path.stem}-")
+        into = str(tempdirs.make(fmu_path.stem))
         folder = str(extract(fmu_path, into, "FMU"))  # removes ``into`` if it fails
         _EXTRACTED[key] = folder
     return folder

@@ -23,7 +23,6 @@ import os
 import re
 import shutil
 import stat
-import tempfile
 import weakref
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -33,6 +32,7 @@ import attrs
 import numpy as np
 
 from ..paths import BUILD_OUT, DEFAULT_SSD
+from . import tempdirs
 from .archive import check_archive, extract  # noqa: F401  (check_archive is part of this API)
 from .errors import SystemDescriptionError
 
@@ -423,7 +423,7 @@ def open_system(path=None) -> System:
     :meth:`System.close` (or ``with open_system(...)``), garbage collection or the end of the
     process removes; on an error it is removed at once."""
     if path is not None and str(path).endswith(".ssp"):
-        into = Path(tempfile.mkdtemp(prefix="takeover-ssp-"))
+        into = tempdirs.make("ssp")
         try:
             system = read_ssp(path, into)
             with _named_in(Path(path), into):

@@ -133,13 +133,44 @@ def test_3_info_and_run_on_an_ssp_leave_no_temp_folder(tmp_path):
         tally("13.3 temp folders removed (exit)")
 
 
+def test_3_the_next_start_removes_the_folders_a_sigkilled_run_left(tmp_path):
+    """SIGKILL runs no code: the killed run's folders (named with its PID) stay until the next
+    start of the command line, which removes them; folders of live processes, another name, a
+    symbolic link and what it points to are left alone."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    p = _child("run", "--system", OUT / "takeover.ssp", "--stop-time", "3600", "--no-write", "--quiet",
+               env=_env(tmp))
+    deadline = time.time() + 60
+    while time.time() < deadline and p.poll() is None and not any(tmp.glob(f"takeover-DriverPlayer.pid{p.pid}-*")):
+        time.sleep(0.2)
+    p.kill()
+    p.communicate(timeout=60)
+    left = sorted(tmp.glob(f"takeover-*.pid{p.pid}-*"))
+    assert len(left) >= 2 and any(f.name.startswith("takeover-ssp.") for f in left), left  # the .ssp, FMUs
+    live = tmp / f"takeover-ssp.pid{os.getpid()}-abcd1234"  # this test's own PID: alive
+    other = tmp / "takeover-notes"
+    target = tmp_path / "elsewhere"
+    for folder in (live, other, target):
+        folder.mkdir()
+    link = tmp / f"takeover-ssp.pid{p.pid}-link0000"  # a dead PID, but a link
+    link.symlink_to(target)
+    q = _child("info", OUT / "takeover.ssp", env=_env(tmp))
+    _, err = q.communicate(timeout=120)
+    assert q.returncode == 0, err
+    assert sorted(tmp.iterdir()) == sorted([live, other, link]), sorted(tmp.iterdir())
+    assert target.is_dir()
+    tally("13.3 temp folders of a SIGKILLed run removed at the next start", len(left))
+    tally("13.3 temp folders of live processes, others, links kept", 3)
+
+
 def test_3_messages_name_the_ssp_and_its_member_not_the_temp_path(tmp_path, capsys):
     broken = _ssp_with(tmp_path / "broken.ssp", replace={"SystemStructure.ssd": b"<ssd:System"})
     code, _, err = _cli(capsys, "info", broken)
     line = _one_line(err)
-    assert code == 2 and f"{broken}!SystemStructure.ssd: malformed XML" in line and "takeover-ssp-" not in line, line
+    assert code == 2 and f"{broken}!SystemStructure.ssd: malformed XML" in line and "takeover-ssp" not in line, line
     code, out, _ = _cli(capsys, "info", OUT / "takeover.ssp")
-    assert code == 0 and f"{OUT / 'takeover.ssp'}!resources/Track.fmu" in out and "takeover-ssp-" not in out
+    assert code == 0 and f"{OUT / 'takeover.ssp'}!resources/Track.fmu" in out and "takeover-ssp" not in out
     tally("13.3 messages name the .ssp member")
 
 
@@ -289,7 +320,7 @@ def test_7_a_signal_stops_the_run_writes_what_it_has_and_exits_128_plus(tmp_path
     while time.time() < deadline and p.poll() is None:
         time.sleep(0.5)
         # the FMUs are loaded once the extracted folders exist; give the run a moment after
-        if any(tmp.glob("takeover-DriverPlayer-*")):
+        if any(tmp.glob("takeover-DriverPlayer.pid*")):
             time.sleep(3.0)
             break
     p.send_signal(sig)
