@@ -460,8 +460,8 @@ class Slave(Fmi2Slave):
             why = str(e)
         except Exception as e:  # make_core failed on the state's parameters, or a bug: no traceback
             why = f"{type(e).__name__}: {e}"
-        self._error(f"fmi2DeSerializeFMUstate refused: {len(data)} bytes that are not a state of "
-                    f"this {type(self).__name__}: {why.splitlines()[0] if why else '?'}; the instance is unchanged")
+        self._error(f"fmi2DeSerializeFMUstate refused: the bytes are not a state of this "
+                    f"{type(self).__name__}: {why.splitlines()[0] if why else '?'}; the instance is unchanged")
         return None
 
     def _twin(self) -> "Slave":
