@@ -6,7 +6,7 @@ initialize, a step, terminate, free) and 400 state cycles on a live instance (a 
 serialised, deserialised, set, freed, and bytes that fmi2DeSerializeFMUstate refuses), each
 after 200 warm-up cycles. The live memory measured (malloc's bytes in use, Python's allocated
 blocks) moves by a few bytes and a fraction of a block per cycle; the bounds are well above
-that and well below any real leak: a leaked instance (its Front struct alone is 4.6 KB, a
+that and well below any real leak: a leaked instance (its Front struct alone is over 4 KB, a
 facade hundreds of Python objects) or a leaked state (its tree of objects, its 1-2 KB of bytes).
 The same run with a leak injected on purpose (2 KB and 16 objects per cycle) must exceed them.
 The resident set also holds what the allocators keep for reuse (it rises over the first few
