@@ -71,6 +71,10 @@ E5 = np.array([
     -0.022355307863886294, 0.0
 ])
 
+#: the 8th-order solution's weights and both error estimators over the 12 stages, one matrix
+_COMBINE = np.stack((B, E5[:N_STAGES], E3[:N_STAGES]))
+assert E5[N_STAGES] == 0.0 and E3[N_STAGES] == 0.0
+
 
 def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol: float, max_steps: int = 100_000,
            groups: int = 0):
@@ -83,45 +87,52 @@ def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol: float, 
     batch member) and measures each component against ``rtol`` times its block's largest
     entry: each block is then accurate to ``rtol`` in its own max norm, which is what a gain
     needs, without driving entries far below the block's scale to ``rtol`` of themselves."""
-    def magnitude(v):
-        if not groups:
-            return np.abs(v)
-        return np.repeat(np.abs(v).reshape(groups, -1).max(axis=1), v.size // groups)
-
     y = np.array(y0, dtype=float)
     span = t1 - t0
     if span == 0:
         return y
+    shape = (groups, -1) if groups else (-1,)
+
+    def scale_of(u, v):  # atol + rtol * the larger magnitude (per group or per component)
+        if groups:
+            m = np.maximum(np.abs(u).reshape(shape).max(axis=1), np.abs(v).reshape(shape).max(axis=1))
+            return (atol + rtol * m)[:, None]  # atol: one value, or one per group
+        return atol + rtol * np.maximum(np.abs(u), np.abs(v))
+
     direction = 1.0 if span > 0 else -1.0
     t = t0
     f = fun(t, y)
-    scale = atol + magnitude(y) * rtol
+    scale = scale_of(y, y).reshape(-1) if not groups else np.repeat(scale_of(y, y)[:, 0], y.size // groups)
     d0, d1 = np.abs(y / scale).max(), np.abs(f / scale).max()
     h = abs(span) * 1e-3 if d0 < 1e-5 or d1 < 1e-5 else min(abs(span), 0.01 * d0 / d1)
-    K = np.empty((N_STAGES + 1, y.size))
+    K = np.empty((N_STAGES, y.size))
+    rows = [A[i, :i] for i in range(N_STAGES)]
     for _ in range(max_steps):
         h = min(h, abs(t1 - t))
         hs = h * direction
         K[0] = f
         for i in range(1, N_STAGES):
-            K[i] = fun(t + C[i] * hs, y + hs * (A[i, :i] @ K[:i]))
-        y_new = y + hs * (B @ K[:N_STAGES])
-        f_new = fun(t + hs, y_new)
-        K[N_STAGES] = f_new
-        scale = atol + np.maximum(magnitude(y), magnitude(y_new)) * rtol
-        e5 = (E5 @ K) / scale
-        e3 = (E3 @ K) / scale
-        denom = np.sqrt(e5 * e5 + 0.01 * e3 * e3)
+            K[i] = fun(t + C[i] * hs, y + hs * (rows[i] @ K[:i]))
+        # the solution and both error estimates in one product (the FSAL stage does not enter
+        # the estimates: E3[12] = E5[12] = 0), so a rejected step costs no 13th evaluation
+        S = _COMBINE @ K
+        y_new = y + hs * S[0]
+        scale = scale_of(y, y_new)
+        e5 = S[1].reshape(shape) / scale
+        e3 = S[2].reshape(shape) / scale
+        e5 *= e5
+        denom = np.sqrt(e5 + 0.01 * e3 * e3)
         with np.errstate(invalid="ignore", divide="ignore"):
-            err = h * np.nanmax(np.where(denom > 0, e5 * e5 / denom, 0.0))
+            err = h * np.nanmax(np.where(denom > 0, e5 / denom, 0.0))
         if not np.isfinite(err):
             raise IntegrationError("diverged (non-finite values): "
                                   "the solution escapes to infinity within the horizon?")
         if err <= 1.0:
             t = t + hs
-            y, f = y_new, f_new
+            y = y_new
             if (t1 - t) * direction <= 0 or abs(t1 - t) <= 4 * np.spacing(max(abs(t), abs(t1))):
                 return y
+            f = fun(t, y)
             h *= min(10.0, 0.9 * err ** (-1 / 8)) if err > 0 else 10.0
         else:
             h *= max(0.2, 0.9 * err ** (-1 / 8))

@@ -56,6 +56,19 @@ def _cheb_eval(c: np.ndarray, x) -> np.ndarray:
     return np.cos(np.multiply.outer(np.arccos(x), k)) @ c
 
 
+def _level_points(m: int, n_check: int):
+    """Masks over the ``3 m`` first-kind grid: the ``m`` nodes of level ``m`` (every third
+    point, ``j = 1 mod 3``) and the fresh points it is checked at (module docstring of
+    :class:`_Piecewise`): ``max(n_check, m // 2)`` of the others, spread, both end ones included."""
+    j = np.arange(3 * m)
+    nodes = j % 3 == 1
+    others = np.flatnonzero(~nodes)
+    n = min(len(others), max(n_check, m // 2))
+    check = np.zeros(3 * m, bool)
+    check[others[np.unique(np.round(np.linspace(0, len(others) - 1, n)).astype(int))]] = True
+    return nodes, check
+
+
 class _Piecewise:
     """A verified piecewise-Chebyshev interpolant of a vector function on ``[lo, hi]``.
 
@@ -65,64 +78,70 @@ class _Piecewise:
     variable, e.g. a singular end). All pieces of one refinement round are asked for in one
     call, so the caller can solve them in one vectorised integration.
 
-    Each piece starts with the ``3 m0`` first-kind points: its ``m0``-point interpolant is checked
-    on the ``2 m0`` others with ``err(approx, exact, kind) -> (N,)``; accepted when below ``tol``, else
-    refined (m -> 3m, the nested grid) while the measured errors predict success (geometric
-    convergence ``err(3m) ~ err(m) (err(m) / err(m/3))^3``, or ``err(m0) < 1e-3`` at the first
-    level), else replaced by an ``alternatives(a, b, kind)`` kind not yet tried on it, else
-    bisected. A piece that still cannot be resolved (``max_pieces`` or ``min_width`` reached)
-    is kept as an *exact* piece (no coefficients): the caller solves exactly there.
+    A piece at level ``m`` (``m0``, ``3 m0``, ...) interpolates its ``m`` first-kind points and is
+    checked with ``err(approx, exact, kind) -> (N,)`` at fresh points: those of the ``3 m``
+    first-kind grid (which holds the ``m`` nodes as every third point) that lie next to the
+    extrema of the leading error term ``T_m`` (``|T_m| = cos(pi/6)`` at every one of them), a
+    spread subset of ``max(n_check, m / 2)`` of the ``2 m`` including the two nearest the ends.
+    Accepted when below ``tol``; else refined (m -> 3m: the fresh points solved so far are
+    nodes of the finer level) while the measured errors predict success (geometric convergence
+    ``err(3m) ~ err(m) (err(m) / err(m/3))^3``, or ``err(m0) < 1e-3`` at the first level), else
+    replaced by an ``alternatives(a, b, kind)`` kind not yet tried on it, else bisected. A piece
+    that still cannot be resolved (``max_pieces`` or ``min_width`` reached) is kept as an
+    *exact* piece (no coefficients): the caller solves exactly there.
     """
 
     def __init__(self, f, lo, hi, err, tol, m0=9, m_max=81, max_pieces=64, min_width=None,
-                 breaks=(), alternatives=None):
+                 breaks=(), alternatives=None, n_check=5):
         self._tol, self._err, self._m_max = tol, err, m_max
         min_width = (hi - lo) * 1e-6 if min_width is None else min_width
         alternatives = alternatives or (lambda a, b, kind: ())
         knots = [lo, *sorted(x for x in breaks if lo < x < hi), hi]
-        # a piece in progress: [a, b, kind, m, values on the 3m grid, kinds tried]
-        work = [[a, b, "plain", m0, None, ("plain",)] for a, b in zip(knots[:-1], knots[1:]) if b > a]
+
+        def fresh(a, b, kind, tried):
+            return {"a": a, "b": b, "kind": kind, "m": m0, "vals": None, "known": np.zeros(3 * m0, bool),
+                    "tried": tried, "previous": None}
+
+        work = [fresh(a, b, "plain", ("plain",)) for a, b in zip(knots[:-1], knots[1:]) if b > a]
         done = []
         self.max_error, self.n_solves = 0.0, 0
         while work:
-            requests = []
+            requests, needs = [], []
             for p in work:
-                a, b, kind, m, vals = p[:5]
-                grid = _cheb_points(3 * m)
-                if vals is not None:  # refining: the old 3m/3 grid is every third point
-                    old = np.zeros(3 * m, bool)
-                    old[1::3] = True
-                    grid = grid[~old]
-                requests.append((kind, a, b, grid))
+                m = p["m"]
+                nodes, check = _level_points(m, n_check)
+                need = (nodes | check) & ~p["known"]
+                needs.append((nodes, check, need))
+                requests.append((p["kind"], p["a"], p["b"], _cheb_points(3 * m)[need]))
             outs = f(requests)
             self.n_solves += sum(len(r[3]) for r in requests)
             nxt = []
-            for p, out in zip(work, outs):
-                a, b, kind, m, vals, tried = p[:6]
-                if vals is None:
-                    vals = np.asarray(out)
-                else:
-                    full = np.empty((3 * m,) + vals.shape[1:])
-                    old = np.zeros(3 * m, bool)
-                    old[1::3] = True
-                    full[old], full[~old] = vals, out
-                    vals = full
-                fresh = np.ones(3 * m, bool)
-                fresh[1::3] = False
-                c = _cheb_coeffs(vals[~fresh])
-                e = float(np.max(err(_cheb_eval(c, _cheb_points(3 * m)[fresh]), vals[fresh], kind)))
+            for p, (nodes, check, need), out in zip(work, needs, outs):
+                a, b, kind, m = p["a"], p["b"], p["kind"], p["m"]
+                out = np.asarray(out)
+                if p["vals"] is None:
+                    p["vals"] = np.zeros((3 * m,) + out.shape[1:])
+                p["vals"][need] = out
+                p["known"] |= need
+                vals = p["vals"]
+                c = _cheb_coeffs(vals[nodes])
+                e = float(np.max(err(_cheb_eval(c, _cheb_points(3 * m)[check]), vals[check], kind)))
                 if e < tol:
                     done.append((a, b, kind, c))
                     self.max_error = max(self.max_error, e)
                     continue
-                previous = p[6] if len(p) > 6 else None
+                previous = p["previous"]
                 promising = e < 1e-3 if previous is None else e * min(1.0, e / previous) ** 3 < 0.1 * tol
-                if 3 * m <= m_max and promising:
-                    nxt.append([a, b, kind, 3 * m, vals, tried, e])
+                if 3 * m <= m_max and promising:  # the 3m grid's points are every third of the 9m grid
+                    known = np.zeros(9 * m, bool)
+                    known[1::3] = p["known"]
+                    grown = np.zeros((9 * m,) + vals.shape[1:])
+                    grown[1::3] = vals
+                    nxt.append({**p, "m": 3 * m, "vals": grown, "known": known, "previous": e})
                     continue
-                other = [k for k in alternatives(a, b, kind) if k not in tried]
+                other = [k for k in alternatives(a, b, kind) if k not in p["tried"]]
                 if other:
-                    nxt.append([a, b, other[0], m0, None, tried + (other[0],)])
+                    nxt.append(fresh(a, b, other[0], p["tried"] + (other[0],)))
                 elif len(done) + len(nxt) + len(work) + 2 > max_pieces or b - a < 2 * min_width:
                     done.append((a, b, kind, None))  # the exact solve, at each call
                 else:
@@ -131,7 +150,7 @@ class _Piecewise:
                         mid = a + (b - a) / 16 if a == lo else b - (b - a) / 16
                     for lo_, hi_ in ((a, mid), (mid, b)):
                         k = kind if kind in alternatives(lo_, hi_, kind) else "plain"
-                        nxt.append([lo_, hi_, k, m0, None, tuple(dict.fromkeys(("plain", k)))])
+                        nxt.append(fresh(lo_, hi_, k, tuple(dict.fromkeys(("plain", k)))))
             work = nxt
         done.sort(key=lambda p: p[0])
         self._set_pieces([p[0] for p in done] + [done[-1][1]], [p[2] for p in done],
@@ -405,7 +424,7 @@ class ScheduleGainMap:
         def exact(ts):
             P_A, P_D = solve_scheduled_batch(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max,
                                               game.R_A, game.R_D, ts, T, self.alpha, bps,
-                                              game.S_A_max, game.S_D_max, rtol=rtol)
+                                              game.S_A_max, game.S_D_max, rtol=rtol, floor=floor)
             return np.hstack(((game.G_A @ P_A).reshape(len(ts), -1), (game.G_D @ P_D).reshape(len(ts), -1)))
 
         self._exact = exact

@@ -123,20 +123,25 @@ def riccati_rhs(P_A, P_D, A, F_A, F_D, Q_A, Q_D, w_A=1.0, w_D=1.0):
     return d[0], d[1]
 
 
-def _rhs_pair(P, A, F, Q, w):
+def _rhs_pair(P, A, F, Q, w, c=None):
     """:func:`riccati_rhs` on both players stacked on the first axis (``P``: (2, ..., n, n),
-    ``F`` and ``w`` broadcastable to it): one numpy operation per product for both."""
-    FP = F @ P
+    ``F`` and ``w`` broadcastable to it; ``Q`` times ``c[..., None, None]`` if ``c`` is given):
+    one numpy operation per product for both, in place where it can."""
+    FP = np.matmul(F, P)
     if w is not None:
-        FP = w * FP
-    Acl = A - FP[0] - FP[1]
-    M = P @ Acl
-    W = P @ FP  # P_i F_i P_i (times w_i)
+        FP *= w
+    Acl = A - FP[0]
+    Acl -= FP[1]
+    M = np.matmul(P, Acl)
+    W = np.matmul(P, FP)  # P_i F_i P_i (times w_i)
     M += np.swapaxes(M, -1, -2)
     W += np.swapaxes(W, -1, -2)
     W *= 0.5
     M += W
-    M += Q
+    if c is None:
+        M += Q
+    else:
+        M += Q * c[..., None, None]
     return M
 
 
@@ -144,30 +149,37 @@ def _sym(P):
     return 0.5 * (P + np.swapaxes(P, -1, -2))
 
 
-def _integrate(A, F_A, F_D, q_of, P_A0, P_D0, span, w_A, w_D, rtol, atol, breaks=()):
+def _integrate(A, F_A, F_D, Q, q_of, P_A0, P_D0, span, w_A, w_D, rtol, atol, breaks=()):
     """Integrate the batched coupled equations in backward time over ``span`` (segments
-    between ``breaks``, restarting the integrator at each); ``q_of(tau) -> (Q, scale)`` with
-    ``Q`` both players' weights stacked, broadcastable to (2, N, n, n) (``scale``: time-warp
-    factor per member or 1). The full matrices are integrated with :func:`dop853` (the
-    right-hand side keeps them exactly symmetric)."""
+    between ``breaks``, restarting the integrator at each). ``Q``: both players' weights
+    stacked, broadcastable to (2, N, n, n); ``q_of``: None (``Q`` constant) or
+    ``q_of(tau, k) -> (c, scale)``, the weights' factors ``c`` (2, N) at ``tau`` in segment ``k``
+    and the time-warp factor per member ``scale`` (N,): the segment is passed, not found from
+    ``tau``, since a step's last stage lies on the segment's end (where a lookup by ``tau``
+    would give the next segment's values: a jump that made the step control crawl). The full matrices are integrated with :func:`dop853`
+    (the right-hand side keeps them exactly symmetric)."""
     N = P_A0.shape[0]
     n = A.shape[0]
     F = np.stack((F_A, F_D))[:, None]
     w = np.stack(np.broadcast_arrays(np.asarray(w_A, float), np.asarray(w_D, float)))
     w = None if np.all(w == 1.0) else w.reshape(2, -1, 1, 1)
 
-    def fun(tau, y):
-        Q, scale = q_of(tau)
-        d = _rhs_pair(y.reshape(2, N, n, n), A, F, Q, w)
-        if not np.isscalar(scale):
-            d = d * scale[None, :, None, None]
-        return d.reshape(-1)
+    def rhs(segment):
+        if q_of is None:
+            return lambda tau, y: _rhs_pair(y.reshape(2, N, n, n), A, F, Q, w).reshape(-1)
+
+        def fun(tau, y):
+            c, scale = q_of(tau, segment)
+            d = _rhs_pair(y.reshape(2, N, n, n), A, F, Q, w, c)
+            d *= scale[:, None, None]
+            return d.reshape(-1)
+        return fun
 
     y = np.concatenate((_sym(P_A0).reshape(-1), _sym(P_D0).reshape(-1)))
     knots = [span[0], *[b for b in breaks if span[0] < b < span[1]], span[1]]
     try:
-        for a, b in zip(knots[:-1], knots[1:]):
-            y = dop853(fun, a, b, y, rtol, atol, groups=2 * N)
+        for k, (a, b) in enumerate(zip(knots[:-1], knots[1:])):
+            y = dop853(rhs(k), a, b, y, rtol, atol, groups=2 * N)
     except IntegrationError as e:
         raise GameSolverError(f"the coupled Riccati integration {e}") from None
     P = y.reshape(2, N, n, n)
@@ -235,7 +247,7 @@ def solve_finite_batch(A, B_A, B_D, Q_A, Q_D, R_A, R_D, T, S_A=None, S_D=None, *
     wn_A, wn_D = w_A * c_A, w_D * c_D
     atol = rtol * 1e-3  # the normalised P~ are O(T) at most
     Qn = np.stack((Qn_A, Qn_D))
-    P_A, P_D = _integrate(A, F_A, F_D, lambda tau: (Qn, 1.0), Sn_A.copy(), Sn_D.copy(),
+    P_A, P_D = _integrate(A, F_A, F_D, Qn, None, Sn_A.copy(), Sn_D.copy(),
                           (0.0, float(T)), wn_A, wn_D, rtol, atol)
     return P_A * c_A[:, None, None], P_D * c_D[:, None, None]
 
@@ -271,11 +283,17 @@ def solve_scheduled(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, t, T, schedule, bre
 
 
 def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha, breakpoints,
-                           S_A_max=None, S_D_max=None, *, rtol=REFERENCE_RTOL, normalised=False):
+                           S_A_max=None, S_D_max=None, *, rtol=REFERENCE_RTOL, normalised=False, floor=0.0):
     """Many horizon starts ``ts`` at once. Each member's segments between the schedule's
     breakpoints inside its horizon are mapped onto common unit segments (a per-member time
     warp), so the batch restarts at the breakpoints together; a member with fewer breakpoints
-    than others gets segments of length zero at the horizon's start (which change nothing)."""
+    than others gets segments of length zero at the horizon's start (which change nothing).
+
+    ``floor`` > 0: each member's ``P_i`` is integrated to ``rtol`` relative to the larger of its
+    own size and ``floor`` times player ``i``'s size with full authority over the whole horizon
+    (a frozen solve at alpha = 0 for the ADAS, 1 for the driver), the accuracy a gain needs when
+    its error is measured against ``floor`` times its largest value (the scheduled gain map's
+    measure), instead of to ``rtol * 1e-3`` absolute; 0 (default): the reference accuracy."""
     A, B_A, B_D, G_A, G_D, F_A, F_D = _prepare(A, B_A, B_D, R_A, R_D)
     n = A.shape[0]
     ts = np.asarray(ts, dtype=float)
@@ -293,18 +311,29 @@ def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha,
     lengths = bounds[:-1] - bounds[1:]  # (m, N), zero for the padding
     eps = 8 * np.spacing(max(1.0, float(np.abs(bounds).max())))
 
-    def q_of(sigma):
-        k = min(int(sigma), m - 1)
+    Q = np.stack((QA, QD))[:, None]
+    c = np.empty((2, N))
+
+    def q_of(sigma, k):
         s = bounds[k] - (sigma - k) * lengths[k]
-        s = np.minimum(np.maximum(s, bounds[k + 1] + eps), bounds[k] - eps)  # inside the segment
-        a = np.clip(alpha(s), 0.0, 1.0)[:, None, None]
-        return np.stack(((1.0 - a) * QA, a * QD)), lengths[k]
+        np.minimum(np.maximum(s, bounds[k + 1] + eps, out=s), bounds[k] - eps, out=s)  # inside the segment
+        np.minimum(np.maximum(alpha(s), 0.0, out=c[1]), 1.0, out=c[1])
+        np.subtract(1.0, c[1], out=c[0])
+        return c, lengths[k]
 
     a_end = np.clip(alpha(np.nextafter(ts + T, -np.inf)), 0.0, 1.0)
     P_A0 = (1.0 - a_end)[:, None, None] * SA
     P_D0 = a_end[:, None, None] * SD
-    P_A, P_D = _integrate(A, F_A * c_A, F_D * c_D, q_of, P_A0, P_D0, (0.0, float(m)), 1.0, 1.0,
-                          rtol, rtol * 1e-3, breaks=range(1, m))
+    atol = rtol * 1e-3
+    if floor > 0:  # each player's size with full authority: two frozen members, a scale only
+        zero = np.zeros((n, n))
+        full_A, full_D = _integrate(A, F_A * c_A, F_D * c_D, np.array([[QA, zero], [zero, QD]]), None,
+                                    np.array([SA, zero]), np.array([zero, SD]), (0.0, float(T)), 1.0, 1.0,
+                                    1e-6, 1e-9)
+        size = np.array([np.abs(full_A[0]).max(), np.abs(full_D[1]).max()])
+        atol = np.maximum(rtol * floor * np.repeat(size, N), atol)
+    P_A, P_D = _integrate(A, F_A * c_A, F_D * c_D, Q, q_of, P_A0, P_D0, (0.0, float(m)), 1.0, 1.0,
+                          rtol, atol, breaks=range(1, m))
     return P_A * c_A, P_D * c_D
 
 

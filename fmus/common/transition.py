@@ -206,7 +206,9 @@ def alpha_of(params: TransitionParams, t: float, e_y: float = 0.0, e_psi: float 
 
 def alpha_array(params: TransitionParams, t, e_y=0.0, e_psi=0.0) -> np.ndarray:
     """:func:`alpha_of` vectorised: ``t``, ``e_y``, ``e_psi`` broadcast against each other."""
-    t, e_y, e_psi = np.broadcast_arrays(np.asarray(t, float), np.asarray(e_y, float), np.asarray(e_psi, float))
+    t = np.asarray(t, float)
+    if not (np.ndim(e_y) == 0 and np.ndim(e_psi) == 0):  # scalar errors broadcast in the formulas
+        t, e_y, e_psi = np.broadcast_arrays(t, np.asarray(e_y, float), np.asarray(e_psi, float))
     index = params.index
     if index in STATEFUL:
         raise ParameterError("strategy", params.strategy, "has a memory: use fmus.common.transition.Transition",
