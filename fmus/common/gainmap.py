@@ -233,6 +233,13 @@ def _gain_map_key(game: "Game", mode: str, tol: float, rtol: float) -> bytes:
     return h.digest()
 
 
+#: The first and the last level (``m0``, ``m_max`` of :class:`_Piecewise`) of each kind of map: the
+#: finite-horizon gains (frozen or scheduled) mostly need 27 nodes a piece, so they start there
+#: (a level saved: a quarter fewer solves over random games); the infinite horizon's end pieces
+#: resolve at lower levels in their own variable, so its pieces start at 9.
+_LEVELS = {"finite": {"m0": 27, "m_max": 81}, "infinite": {"m0": 9, "m_max": 81}}
+
+
 #: Where the player with authority alone cannot stabilise the infinite-horizon game (its
 #: weights leave a marginal mode of the vehicle, e.g. the lateral position, undetectable), the
 #: other player's normalised gain grows like ``w^-1/2`` (one marginal mode) or ``w^-3/4`` (a
@@ -292,7 +299,7 @@ class GainMap:
             def err(approx, exact, kind):  # an end piece's fading gain -> 0: the floored measure
                 return (plain_err if kind == "plain" else end_err)(approx, exact, kind)
 
-            self._interp = _Piecewise(self._solve_requests, 0.0, 1.0, err, tol, alternatives=_end_alternatives if mode == "infinite" else None)
+            self._interp = _Piecewise(self._solve_requests, 0.0, 1.0, err, tol, **_LEVELS[mode], alternatives=_end_alternatives if mode == "infinite" else None)
             _GAIN_MAPS[key] = self._interp.data()
             while len(_GAIN_MAPS) > _GAIN_MAPS_MAX:
                 _GAIN_MAPS.popitem(last=False)
@@ -447,7 +454,7 @@ class ScheduleGainMap:
         # the knots that bound smooth stretches of K(t); a common scale per player (the floor)
         inner = [k for k in knots[1:-1] if k - knots[0] > 1e-12 * max(1.0, abs(k))]
         self._interp = _Piecewise(solve_requests, self.t_lo, self.t_hi, _normwise_error(d_A, floor), tol,
-                                  min_width=1e-6 * (self.t_hi - self.t_lo), breaks=inner)
+                                  min_width=1e-6 * (self.t_hi - self.t_lo), breaks=inner, **_LEVELS["finite"])
         self.max_error, self.n_solves = self._interp.max_error, self._interp.n_solves
         self.pieces = self._interp.coeffs
         self.n_exact = self._interp.n_exact

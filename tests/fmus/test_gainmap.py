@@ -66,10 +66,10 @@ def test_gain_map_random_user_weights(seed):
 
 def test_gain_map_stiff_weights_still_exact():
     """Heavy weights (a fast closed loop, the gain bends sharply near alpha = 0: the map
-    splits [0, 1] into pieces) and a longer horizon."""
+    needs pieces or a high degree) and a longer horizon."""
     Q_Am, Q_Dm = np.diag([0, 0, 0, 50.0, 0, 0]), np.diag([0, 0, 200.0, 30.0, 0, 0])
     gm = GainMap(Game(A, B, B, Q_Am, Q_Dm, 0.2, 0.1, 3.0))
-    assert gm.pieces > 1
+    assert gm.pieces > 1 or gm.degree > 26  # more than one piece of the first level
     for alpha in (0.003, 0.03, 0.5, 0.97):
         K_A, K_D = gm(alpha)
         r_A, r_D = ref_coupled((1 - alpha) * Q_Am, alpha * Q_Dm, 0.2, 0.1, T=3.0)
