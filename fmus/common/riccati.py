@@ -253,6 +253,10 @@ def solve_finite_batch(A, B_A, B_D, Q_A, Q_D, R_A, R_D, T, S_A=None, S_D=None, *
 
 
 # --------------------------------------------------------------------- scheduled horizon
+#: the players' sizes with full authority of the last games (``floor`` of solve_scheduled_batch)
+_FULL_SIZES: dict = {}
+
+
 def vectorised_schedule(schedule: Callable) -> Callable[[np.ndarray], np.ndarray]:
     """``schedule`` applied to an array (it may accept arrays or only scalars)."""
     def f(s):
@@ -326,11 +330,17 @@ def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha,
     P_D0 = a_end[:, None, None] * SD
     atol = rtol * 1e-3
     if floor > 0:  # each player's size with full authority: two frozen members, a scale only
-        zero = np.zeros((n, n))
-        full_A, full_D = _integrate(A, F_A * c_A, F_D * c_D, np.array([[QA, zero], [zero, QD]]), None,
-                                    np.array([SA, zero]), np.array([zero, SD]), (0.0, float(T)), 1.0, 1.0,
-                                    1e-6, 1e-9)
-        size = np.array([np.abs(full_A[0]).max(), np.abs(full_D[1]).max()])
+        key = (A.tobytes(), F_A.tobytes(), F_D.tobytes(), QA.tobytes(), QD.tobytes(), SA.tobytes(),
+               SD.tobytes(), c_A, c_D, float(T))
+        size = _FULL_SIZES.get(key)
+        if size is None:
+            zero = np.zeros((n, n))
+            full_A, full_D = _integrate(A, F_A * c_A, F_D * c_D, np.array([[QA, zero], [zero, QD]]), None,
+                                        np.array([SA, zero]), np.array([zero, SD]), (0.0, float(T)), 1.0, 1.0,
+                                        1e-6, 1e-9)
+            size = _FULL_SIZES[key] = np.array([np.abs(full_A[0]).max(), np.abs(full_D[1]).max()])
+            while len(_FULL_SIZES) > 8:  # a map's rounds ask for the same game
+                _FULL_SIZES.pop(next(iter(_FULL_SIZES)))
         atol = np.maximum(rtol * floor * np.repeat(size, N), atol)
     P_A, P_D = _integrate(A, F_A * c_A, F_D * c_D, Q, q_of, P_A0, P_D0, (0.0, float(m)), 1.0, 1.0,
                           rtol, atol, breaks=range(1, m))
