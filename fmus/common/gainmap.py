@@ -336,7 +336,7 @@ class GainMap:
         if self.mode == "finite":
             gA, gD = game.normalised_finite(w_D, w_A=w_A, rtol=self.rtol)
         else:
-            gA, gD = game.normalised_infinite(w_D, self._known, w_A=w_A)
+            gA, gD = self._infinite_or_nan(w_A, w_D, [len(r[3]) for r in requests])
         out, k = [], 0
         for kind, a, b, u in requests:
             sl = slice(k, k + len(u))
@@ -350,6 +350,30 @@ class GainMap:
             out.append(np.hstack((qA, qD)))
             k += len(u)
         return out
+
+    def _infinite_or_nan(self, w_A, w_D, sizes):
+        """The infinite-horizon solves of a round; if one fails (a point whose authority is so
+        small, e.g. 1e-25 at a refined end piece's first node, that Newton's method cannot meet
+        its tolerance), each request's points are solved alone and a request that still fails
+        gets NaN values: its piece then counts as unresolved and is split or given another
+        variable, instead of the whole map failing."""
+        game = self.game
+        try:
+            return game.normalised_infinite(w_D, self._known, w_A=w_A)
+        except GameSolverError:
+            pass
+        parts_A, parts_D, k = [], [], 0
+        for size in sizes:
+            sl = slice(k, k + size)
+            k += size
+            try:
+                gA, gD = game.normalised_infinite(w_D[sl], self._known, w_A=w_A[sl])
+            except GameSolverError:
+                d_A, d_D = self._d_A, game.G_D.shape[0] * game.n
+                gA, gD = np.full((size, d_A), np.nan), np.full((size, d_D), np.nan)
+            parts_A.append(gA)
+            parts_D.append(gD)
+        return np.vstack(parts_A), np.vstack(parts_D)
 
     # evaluating -----------------------------------------------------------------
     def _locate(self, alpha: float):

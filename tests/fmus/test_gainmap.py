@@ -126,3 +126,41 @@ def test_infinite_map_where_one_player_alone_cannot_stabilise():
     # the limit: the driver's gain tends to its own (non-stabilising, minimal) ARE solution
     P_lim = solve_continuous_are(A + 1e-9 * np.eye(6) * 0, Bc, Q_Dm + 1e-12 * np.eye(6), np.eye(1))
     assert rel(K_D, gain(P_lim)) < 1e-3
+
+
+def test_infinite_map_whose_refined_end_nodes_defeat_newton():
+    """A game drawn by benchmarks/bench_game.py that failed to build: its alpha = 0 end piece,
+    refined to 81 nodes in the variable (w / W)^(1/4), asks for the driver's authority 7e-25,
+    where Newton's method cannot meet its tolerance. Such points now mark their piece
+    unresolved (split, or solved exactly), never the whole map. Checked independently: at any
+    alpha each player's gain is its best response to the other's (scipy's single-player ARE
+    of the system closed by the other player), the defining property of a feedback Nash pair."""
+    from fmus.common.player import PlayerCore, PlayerParams
+    from fmus.common.vehicle_data import VehicleParams, vehicle_matrices
+
+    vehicle = VehicleParams(M=1206.5222193789082, Jz=1439.7355440771553, v=34.99272701168772,
+                            lf=1.6872528953602872, lr=0.9866123873477748, Cf=50869.689924770784,
+                            Cr=131774.35911760386, i_s=13.178249540490189, Js=0.027506371567256854,
+                            Cs=0.9548558607414231, Ds=0.4685570106598555)
+    Q_Am = (4.508826704772156, 0.0, 0.0, 0.0, 0.0, 11.49596394901149)
+    Q_Dm = (0.0, 48.72590776068834, 30.773736647889482, 7.53310047790664, 19.226176391541966, 0.0)
+    R_A, R_D = 0.9599598389238705, 3.738255055830304
+    core = PlayerCore("D", PlayerParams(vehicle=vehicle, Q_A_max=Q_Am, Q_D_max=Q_Dm, R_A=R_A, R_D=R_D,
+                                         T_horizon=0.8417836758046251, solver=1))
+    gm = core.gain_map
+    Am, Bm = vehicle_matrices(vehicle)
+    Bm = np.asarray(Bm, float).reshape(6, 1)
+    alphas = (1e-6, 0.01, 0.3, 0.7, 0.99, 1 - 1e-6)
+    errors, sizes = {"A": [], "D": []}, {"A": [], "D": []}
+    for alpha in alphas:
+        K_A, K_D = (np.asarray(k, float).reshape(1, 6) for k in gm(alpha))
+        for name, K, K_other, Q, R in (("A", K_A, K_D, (1 - alpha) * np.diag(Q_Am), R_A),
+                                       ("D", K_D, K_A, alpha * np.diag(Q_Dm), R_D)):
+            P = solve_continuous_are(Am - Bm @ K_other, Bm, Q, np.array([[R]]))
+            best = (Bm.T @ P) / R
+            errors[name].append(np.abs(K - best).max())
+            sizes[name].append(np.abs(best).max())
+    for name in "AD":  # relative, a fading player's against 1e-3 of its largest gain (the map's measure)
+        floor = 1e-3 * max(sizes[name])
+        rel_err = [e / max(s, floor) for e, s in zip(errors[name], sizes[name])]
+        assert max(rel_err) < 1e-7, (name, rel_err)
