@@ -142,8 +142,9 @@ def test_core_caches_discrete_matrices_per_step_size():
     first = model.discrete(0.01)
     assert model.discrete(0.01) is first
     assert model.discrete(0.02) is not first
-    with pytest.raises(ParameterError, match="step_size"):
-        model.discrete(-0.01)
+    for bad in (-0.01, 0.0, math.nan, math.inf):
+        with pytest.raises(ParameterError, match="step_size"):
+            model.discrete(bad)
 
 
 def test_core_validates_every_vehicle_datum():
@@ -176,3 +177,56 @@ def test_core_refuses_a_non_finite_initial_state():
         with pytest.raises(ParameterError) as info:
             VehicleModel(VehicleParams(), x0)
         assert info.value.name == f"{name}0"
+
+
+# --- the core without FMU (the mutation run skips the FMU tests above) ----------------------
+def test_core_lateral_acceleration_is_v_times_beta_dot_plus_psi_dot():
+    """a_y = v (beta_dot + psi_dot), beta_dot from the appendix's matrices written out above."""
+    p = VehicleParams()
+    x = np.array([0.01, -0.02, 0.03, 0.5, 0.2, -0.1])
+    A, _ = continuous_model(p)
+    want = p.v * (A[0] @ x + x[1])
+    assert abs(want) > 0.4 and VehicleModel(p, x).lateral_acceleration() == pytest.approx(want, rel=1e-12)
+
+
+@pytest.mark.parametrize("torque", ["T_D", "T_A"])
+def test_core_non_finite_torque_is_named_and_keeps_the_state(torque):
+    model = VehicleModel(VehicleParams())
+    model.step(0.01, 0.2, 0.0)
+    before = model.x.copy()
+    with pytest.raises(ParameterError) as info:
+        model.step(0.01, **{"T_D": 0.1, "T_A": 0.1, torque: math.inf})
+    assert (info.value.name, info.value.kind) == (torque, "input")
+    assert np.array_equal(model.x, before)
+
+
+def test_core_torques_that_overflow_the_state_are_named_by_their_sum():
+    """Each torque finite, their sum inf (1e308 + 1e308): refused as the input T_D + T_A = inf."""
+    model = VehicleModel(VehicleParams())
+    with pytest.raises(ParameterError) as info:
+        model.step(0.01, 1e308, 1e308)
+    assert (info.value.name, info.value.value) == ("T_D + T_A", math.inf)
+    assert np.array_equal(model.x, np.zeros(6))
+
+
+def test_field_bound_is_the_bound_validate_applies():
+    """field_bound (the FMUs declare their parameters' min from it) is tight: its lower bound is
+    refused where open, and the next number above it is accepted (Cs, Ds may be 0)."""
+    from fmus.common.vehicle_data import field_bound
+    for name in VehicleParams.FIELDS:
+        lo, lo_open, words = field_bound(name)
+        assert (lo, lo_open, words) == ((0.0, False, ">= 0") if name in ("Cs", "Ds") else (0.0, True, "> 0"))
+        VehicleParams(**{name: math.nextafter(lo, math.inf)}).validate()
+        if lo_open:
+            with pytest.raises(ParameterError):
+                VehicleParams(**{name: lo}).validate()
+        else:
+            VehicleParams(**{name: lo}).validate()
+        with pytest.raises(ParameterError):
+            VehicleParams(**{name: math.nextafter(lo, -math.inf)}).validate()
+
+
+def test_core_refuses_an_initial_state_of_another_length():
+    for n in (5, 7):
+        with pytest.raises(ValueError, match=f"6 entries, got shape \\({n},\\)"):
+            VehicleModel(VehicleParams(), np.zeros(n))
