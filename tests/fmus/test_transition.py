@@ -134,8 +134,17 @@ def test_invalid_parameters_are_named(kwargs, name, value):
         assert "0 step, 1 linear, 2 cooperative, 3 sigmoid, 4 exponential, 5 adaptive" in str(info.value)
 
 
+def test_strict_lower_bounds_admit_the_next_number_above():
+    """k > 0 for the sigmoid, lambda > 1 for the exponential (docs/model.md section 5)."""
+    TransitionParams(strategy="sigmoid", k=math.nextafter(0.0, 1.0)).validate()
+    TransitionParams(strategy="exponential", lam=math.nextafter(1.0, 2.0)).validate()
+
+
 def test_strategy_specific_limits_apply_only_to_their_strategy():
     TransitionParams(strategy="linear", lam=0.5, k=-1.0).validate()  # ignored by the linear one
+    TransitionParams(strategy="exponential", k=-1.0).validate()  # k bounds the sigmoid only
+    for later in ("adaptive", "hysteretic", "readiness"):  # lambda the exponential only
+        TransitionParams(strategy=later, k=-1.0, lam=0.5).validate()
     TransitionParams(strategy="adaptive", k1=-0.5, k2=-2.0).validate()  # signs allowed
 
 
@@ -221,7 +230,7 @@ def test_readiness_of_a_driver_who_never_engages_ends_by_the_floor():
     check_properties(p, alpha)
 
 
-@pytest.mark.parametrize("share", [1.0, 0.5, -1.0])
+@pytest.mark.parametrize("share", [1.0, 0.5, -1.0, 2.0])  # 2: more than the engaged torque, g = 1
 def test_readiness_engagement_is_the_filtered_least_squares_gain(share):
     c, T_g, eps = 1.3, 0.5, 0.1
     p = TransitionParams(strategy="readiness", T_g=T_g, T_eps=eps, rate=0.5)
@@ -242,6 +251,8 @@ def test_stateful_strategies_refuse_the_stateless_functions():
         alpha_of(TransitionParams(strategy="readiness"), 4.0)
     with pytest.raises(ParameterError, match="rate = 0.1"):
         TransitionParams(strategy="hysteretic", rate=0.1).validate()  # cannot reach 1 in 5 s
+    with pytest.raises(ParameterError, match=r"must be >= 1/\(t_E - t_S\) = 0.25 1/s"):
+        TransitionParams(strategy="readiness", rate=0.2, t_S=2.0, t_E=6.0).validate()
 
 
 def test_strategy_index_refuses_one_past_the_last_and_negative():
@@ -254,7 +265,7 @@ def test_strategy_index_refuses_one_past_the_last_and_negative():
 def test_errors_default_to_zero():
     """The adaptive transition's errors default to 0 (e_y = e_psi = 0: alpha = 0.5)."""
     p = TransitionParams(strategy="adaptive")
-    assert alpha_of(p, 4.0) == 0.5 and Transition(p).alpha(4.0) == 0.5
+    assert alpha_of(p, 4.0) == 0.5 and Transition(p).alpha(4.0) == 0.5 and p.alpha(4.0) == 0.5
     assert alpha_of(p, 4.0, 0.2) == pytest.approx(0.4) and Transition(p).alpha(4.0, 0.2) == pytest.approx(0.4)
     assert alpha_array(p, np.array([4.0]), 0.2)[0] == pytest.approx(0.4)
 
@@ -318,3 +329,55 @@ def test_hysteretic_play_operator_remembers_an_error_at_t_S():
                 assert quiet.alpha(t) == a
                 quiet.advance(t, 0.01)
         assert a == pytest.approx(settles, abs=1e-12)
+
+
+def test_the_limits_ends_are_the_documented_ones():
+    """docs/model.md: rate in (0, 1000] 1/s, band in [0, 0.5], alpha_0 in [0, 1], T_g in (0, 60] s,
+    T_eps in (0, 100] N m: each upper end is allowed and the next number above it refused; the
+    closed lower ends (band, alpha_0 = 0) are allowed, the open ones (0) refused."""
+    for name, lo, closed, hi in (("rate", 0.0, False, 1000.0), ("band", 0.0, True, 0.5), ("alpha_0", 0.0, True, 1.0),
+                                 ("T_g", 0.0, False, 60.0), ("T_eps", 0.0, False, 100.0)):
+        TransitionParams(strategy="step", **{name: hi}).validate()
+        bad = [math.nextafter(hi, math.inf)] + ([] if closed else [lo])
+        if closed:
+            TransitionParams(strategy="step", **{name: lo}).validate()
+        for value in bad:
+            with pytest.raises(ParameterError) as info:
+                TransitionParams(strategy="step", **{name: value}).validate()
+            assert info.value.name == name
+            assert info.value.reason.startswith(f"must be in {'[' if closed else '('}0, {hi:g}]")
+
+
+@pytest.mark.parametrize("strategy, target", [("hysteretic", 0.5), ("readiness", 0.2)])
+def test_a_stateful_transition_first_seen_inside_the_window_starts_at_its_target(strategy, target):
+    """A run that starts inside the window (no point before t_S): no previous alpha bounds the
+    first one, which is the target itself (hysteretic without error: the adaptive 0.5;
+    readiness without torque: alpha_0 = 0.2), above the floor 1 - 0.5 (8 - 5) < 0; from there
+    alpha moves at most rate h = 0.005 a step towards the next target (hysteretic: a 1 m error
+    moves it to 0.05)."""
+    tr = Transition(TransitionParams(strategy=strategy))
+    assert tr.alpha(5.0) == target
+    tr.advance(5.0, 0.01)
+    assert tr.alpha(5.01, 1.0, 0.0) == pytest.approx(target - 0.005 if strategy == "hysteretic" else target, abs=1e-15)
+
+
+def test_readiness_torques_default_to_zero():
+    """advance's torques default to 0 like explicit zeros: a measured torque without the
+    engaged driver's (T_D_nash = 0) measures no engagement, S_DN = S_NN = 0."""
+    p = TransitionParams(strategy="readiness")
+    a, b, c, d = Transition(p), Transition(p), Transition(p), Transition(p)
+    for k in range(300, 400):
+        a.advance(k * H, H, 0.0, 0.0, T_D=1.3)
+        b.advance(k * H, H, 0.0, 0.0, 1.3, 0.0)
+        c.advance(k * H, H, 0.0, 0.0, T_D_nash=1.3)  # a driver who does not steer
+        d.advance(k * H, H, 0.0, 0.0, 0.0, 1.3)
+    assert a.state == b.state and a.state[3:] == (0.0, 0.0) and a.engagement() == 0.0
+    assert c.state == d.state and c.state[3] == 0.0 and c.state[4] > 1.0 and c.engagement() == 0.0
+
+
+@pytest.mark.parametrize("e_y, e_psi, alpha", [(0.1, 0.05, 0.4), (2.0, 0.0, 0.05)])
+def test_hysteretic_target_is_the_adaptive_value_through_the_play_operator(e_y, e_psi, alpha):
+    """The first alpha of a run started at 5 s, from the play operator's 0.5 with band 0.05:
+    e_y = 0.1 m, e_psi = 0.05 rad: A = 1 - (0.5 + |0.5 * 0.1 + 2 * 0.05|) = 0.35, so 0.4;
+    e_y = 2 m: A = 1 - min(0.5 + 1, 1) = 0 (not negative), so 0.05."""
+    assert Transition(TransitionParams(strategy="hysteretic")).alpha(5.0, e_y, e_psi) == pytest.approx(alpha, abs=1e-15)
