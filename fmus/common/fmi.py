@@ -83,6 +83,24 @@ def _value_property(name: str, index: int) -> property:
     return property(get, set, doc=f"{name}: slot {index} of the value buffer")
 
 
+class SlotRange:
+    """A class attribute ``(lo, hi)``: the value buffer's slots of the Real variables ``names``
+    (declared consecutively), for a facade's per-step path. Computed by :meth:`Slave.slot_range`
+    on the first access (the variables are declared by then) and then stored on the class the
+    access came through, so that later reads are plain attribute reads."""
+
+    def __init__(self, names: tuple):
+        self.names = tuple(names)
+
+    def __set_name__(self, owner, name):
+        self.name = name
+
+    def __get__(self, instance, owner):
+        where = owner.slot_range(self.names)
+        setattr(owner, self.name, where)
+        return where
+
+
 class _Meta:
     __slots__ = ("unit", "min", "max", "depends_on", "check", "kind")
 
@@ -203,28 +221,15 @@ class Slave(Fmi2Slave):
             values[:len(self._fmi_values) - 1] = self._fmi_values[:-1]
             self._fmi_values, self._fmi_view = values, memoryview(values)
 
-    def _slots_of(self, names: tuple):
-        """The value buffer's slots of the Real variables ``names``: a slice when they are
-        consecutive (as the variables declared in one loop are), else an index array."""
-        cls = type(self)
-        cache = cls.__dict__.get("_fmi_slot_sets")
-        if cache is None:
-            cache = {}
-            setattr(cls, "_fmi_slot_sets", cache)
-        where = cache.get(names)
-        if where is None:
-            index = [cls.__dict__["_fmi_slots"][n] for n in names]
-            consecutive = index == list(range(index[0], index[0] + len(index)))
-            where = cache[names] = slice(index[0], index[-1] + 1) if consecutive else np.array(index)
-        return where
-
-    def real_vector(self, names: tuple) -> np.ndarray:
-        """The values of the Real variables ``names`` as a new float64 array (one copy)."""
-        return self._fmi_values[self._slots_of(names)].copy()
-
-    def set_real_vector(self, names: tuple, values) -> None:
-        """Set the Real variables ``names`` (outputs, typically) from an array, in one copy."""
-        self._fmi_values[self._slots_of(names)] = values
+    @classmethod
+    def slot_range(cls, names: tuple) -> tuple[int, int]:
+        """``(lo, hi)``: the value buffer's slots ``lo:hi`` of the Real variables ``names``,
+        declared consecutively (as in one loop); TypeError if they are not. A facade's per-step
+        path reads it once, through a :class:`SlotRange` class attribute."""
+        index = [cls.__dict__["_fmi_slots"][n] for n in names]
+        if index != list(range(index[0], index[0] + len(index))):
+            raise TypeError(f"{cls.__name__}: the variables {names} are not declared consecutively")
+        return index[0], index[-1] + 1
 
     @property
     def input_generation(self) -> float:
@@ -345,11 +350,29 @@ class Slave(Fmi2Slave):
         names = "\n".join(v.name for v in self.vars.values()).encode()
         return (self._fmi_values.__array_interface__["data"][0], n, bytes(kinds), names, self._fmi_values)
 
+    #: A facade may define ``computed_outputs()``: the values of all its computed Real outputs,
+    #: in the order they were declared, from one evaluation. The native library's refresh then
+    #: makes one Python call for them all instead of one getter call per output (the getters
+    #: stay, for any other caller). An exception in it is logged as an error naming the outputs,
+    #: which are NaN, as a getter's would be (see :meth:`_guarded`).
+    computed_outputs: Optional[Callable[[], tuple]] = None
+
     def _fmi_refresh(self) -> None:
         """Evaluate the computed Real outputs into the value buffer (before fmi2GetReal reads it)."""
-        view = self._fmi_view
-        for vr, getter in self._fmi_computed:
-            view[vr] = getter()
+        view, compute = self._fmi_view, self.computed_outputs
+        if compute is None:
+            for vr, getter in self._fmi_computed:
+                view[vr] = getter()
+            return
+        try:
+            values = compute()
+        except Exception as e:
+            names = [self.vars[vr].name for vr, _ in self._fmi_computed]
+            self._error(f"output{'s' * (len(names) > 1)} {', '.join(names)} "
+                        f"{'are' if len(names) > 1 else 'is'} undefined: {type(e).__name__}: {e}")
+            values = (math.nan,) * len(self._fmi_computed)
+        for (vr, _), value in zip(self._fmi_computed, values):
+            view[vr] = value
 
     # The arrays come as memoryviews of bytes over the host's C arrays (valid during the call
     # only): value references are unsigned int ("I"), Integers and Booleans int ("i").

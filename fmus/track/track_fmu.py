@@ -7,11 +7,12 @@ initialization, then the end of the last doStep (kept on integer ticks, see
 from __future__ import annotations
 
 from fmus.common.errors import ParameterError
-from fmus.common.fmi import Slave, check_range
+from fmus.common.fmi import Slave, SlotRange, check_range
 from fmus.common.clock import TickClock
 from fmus.track.reference import (AXIS_MAPPING, MANEUVER_MAPPING, MANEUVERS, PROFILE_MAPPING, Reference,
                                   ReferenceParams)
 
+OUTPUTS = ("y_ref", "psi_ref", "psi_dot_ref")  #: declared in this order, consecutively
 _finite = check_range()
 _positive = check_range(0.0, lo_open=True)
 _non_negative = check_range(0.0)
@@ -34,6 +35,8 @@ class Track(Slave):
 
     description = ("Reference path y_ref(t) with the kinematic heading psi_ref = ydot_ref/v and "
                    "yaw rate psi_dot_ref = yddot_ref/v: lane change, double lane change or a table.")
+
+    _outputs_at = SlotRange(OUTPUTS)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -76,7 +79,9 @@ class Track(Slave):
         return Reference(params, resources=self.resources)
 
     def publish(self) -> None:
-        self.y_ref, self.psi_ref, self.psi_dot_ref = self.core.at(self.clock.time)
+        lo, _ = self._outputs_at
+        view = self._fmi_view
+        view[lo], view[lo + 1], view[lo + 2] = self.core.at(self.clock.time)
 
     def step(self, t: float, h: float) -> None:
         self.clock.advance(t, h)

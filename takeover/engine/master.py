@@ -19,7 +19,8 @@ The hot loop does no dict lookups: every output of every FMU is read with one
 ``fmi2GetReal`` per FMU straight into its slice of one float64 array (``signals``); every
 FMU's inputs are gathered from it with one ``numpy.take`` into a ctypes buffer that one
 ``fmi2SetReal`` passes on. The raw fmi2 functions of the loaded library are called
-directly (fmpy's friendly layer adds a Python wrapper per call).
+directly (fmpy's friendly layer adds a Python wrapper per call), without per-call argument
+conversion, and for this project's FMUs with the GIL held (see :class:`Slave`).
 
 Failure handling: a call that returns fmi2Discard/Error/Fatal, an exception and a non-finite
 output all stop the run with a :class:`Failure` naming the FMU, the time and the reason
@@ -135,9 +136,24 @@ class Slave:
             raise CosimError(f"fmi2Instantiate failed{': ' + self.last_messages() if self.messages else ''}") from e
         self.c = self.fmu.component
         dll = self.fmu.dll
-        self.doStep = dll.fmi2DoStep
-        self.getReal = dll.fmi2GetReal
-        self.setReal = dll.fmi2SetReal
+        # The three calls of the hot loop. This project's FMUs (their library exports
+        # takeover_front_takes_the_gil, see build/native/fmi2_front.c) take the GIL themselves
+        # whenever they need Python: they are called with the GIL held (PYFUNCTYPE), which spares
+        # the release and re-take around every call; any other FMU with the GIL released, as
+        # fmpy calls it. fmi2GetReal/fmi2SetReal have no argtypes: fmpy's POINTER argtypes
+        # convert each array argument on every call (about 1 us a call, more than the FMU's own
+        # work for a set of inputs); they take the component (cp), the counts and the arrays as
+        # the ctypes objects prepared here, passed as they are. Only push/pull call them.
+        self.holds_gil = hasattr(dll, "takeover_front_takes_the_gil")
+        proto = ctypes.PYFUNCTYPE if self.holds_gil else ctypes.CFUNCTYPE
+
+        def address(fn) -> int:
+            return ctypes.cast(fn, ctypes.c_void_p).value
+
+        self.cp = ctypes.c_void_p(self.c)
+        self.doStep = proto(c_int, ctypes.c_void_p, c_double, c_double, c_int)(address(dll.fmi2DoStep))
+        self.getReal = proto(c_int)(address(dll.fmi2GetReal))
+        self.setReal = proto(c_int)(address(dll.fmi2SetReal))
         self.variables = {v.name: v for v in md.modelVariables}
         self.outputs = [v for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
         self.inputs = [v for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
@@ -150,6 +166,7 @@ class Slave:
         self.in_vr = (c_uint * max(1, self.n_in))(*[v.valueReference for v in self.inputs])
         self.in_buf = (c_double * max(1, self.n_in))()
         self.in_np = np.frombuffer(self.in_buf, dtype=np.float64)[: self.n_in]
+        self.n_out_c, self.n_in_c = ctypes.c_size_t(self.n_out), ctypes.c_size_t(self.n_in)
         self.in_src = np.zeros(self.n_in, dtype=np.intp)  # index into signals, set by the Master
         self.out_ptr = None  # pointer into signals, set by the Master
         self.manipulated = False  # a manipulator overrides some output (set by Master.attach)
@@ -157,11 +174,11 @@ class Slave:
     def push(self, signals: np.ndarray) -> int:
         """Gather this FMU's inputs from the signal vector and ``fmi2SetReal`` them; the status."""
         signals.take(self.in_src, out=self.in_np)  # the method: no numpy wrapper per call
-        return self.setReal(self.c, self.in_vr, self.n_in, self.in_buf)
+        return self.setReal(self.cp, self.in_vr, self.n_in_c, self.in_buf)
 
     def pull(self) -> int:
         """``fmi2GetReal`` of this FMU's outputs straight into the signal vector; the status."""
-        return self.getReal(self.c, self.out_vr, self.n_out, self.out_ptr)
+        return self.getReal(self.cp, self.out_vr, self.n_out_c, self.out_ptr)
 
     def last_messages(self, n: int = 3) -> str:
         # the first line of each (a message may carry a traceback after it): a Failure is one line
@@ -245,7 +262,7 @@ class Algorithm:
         h, s = self.m.h, None
         try:
             for s in self.m.slaves:
-                st = s.doStep(s.c, t, h, 1)
+                st = s.doStep(s.cp, t, h, 1)
                 if st > 1:
                     return s.check(st, f"fmi2DoStep(t = {t:.6g} s, h = {h:g} s)", t)
         except Exception as e:
@@ -305,13 +322,14 @@ class GaussSeidel(Algorithm):
         manip = self.m.manipulator
         s = None
         try:
-            for s in self.m.order:
+            for s in self.m.order:  # (push and pull written out: this loop runs every tick)
                 if s.feedthrough and s.n_in:
-                    st = s.push(sig)
+                    sig.take(s.in_src, out=s.in_np)
+                    st = s.setReal(s.cp, s.in_vr, s.n_in_c, s.in_buf)
                     if st > 1:
                         return s.check(st, "fmi2SetReal", t)
                 if s.n_out:
-                    st = s.pull()
+                    st = s.getReal(s.cp, s.out_vr, s.n_out_c, s.out_ptr)
                     if st > 1:
                         return s.check(st, "fmi2GetReal", t)
                     if s.manipulated:
