@@ -447,18 +447,32 @@ class SweepOutcome:
     runs_wall: float = 0.0  #: from the first task submitted to the last result [s]
 
 
-#: Dask settings of our own LocalCluster's scheduler (see :func:`make_client`)
-SHORT_SCHEDULER_LOGS = {"distributed.admin.low-level-log-length": 100,
-                        "distributed.diagnostics.computations.max-history": 10}
+#: Dask settings of the clients of :func:`make_client` and of our own LocalCluster (see there)
+SHORT_LOGS = {"distributed.admin.low-level-log-length": 100,
+              "distributed.diagnostics.computations.max-history": 10,
+              "distributed.admin.system-monitor.log-length": 120}
 
 
 def make_client(workers: int = 2, scheduler: Optional[str] = None):
-    """A Dask client: the scheduler at ``scheduler``, or a new LocalCluster of ``workers``."""
+    """A Dask client: the scheduler at ``scheduler``, or a new LocalCluster of ``workers``.
+
+    Dask keeps logs for developers that nobody reads without a dashboard, and a LocalCluster's
+    scheduler lives in this process: the last 1,000 messages of every batched stream (the
+    client's to the scheduler, the scheduler's to each worker and to the client: each a task's
+    whole specification), 1,000 transitions and events, 100 past computations, and the system
+    monitor's samples for an hour (two a second). They grew the client by about 13 objects and
+    3 KB a task until they filled (``benchmarks/bench_population.py --stand-in``). Each log's
+    length is read when the object that keeps it is made, so the client, the cluster and the
+    streams between them are all made under :data:`SHORT_LOGS`; the workers' processes get the
+    settings too (a nanny passes its configuration on). A worker that its nanny restarts later
+    registers outside them: the scheduler's stream to it keeps the default 1,000 messages."""
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler:
         try:
-            return Client(scheduler, timeout="10s")
+            with dask.config.set(SHORT_LOGS):  # the client's own stream to the scheduler
+                return Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as e:
             raise SweepError(f"cannot connect to the Dask scheduler at {scheduler}: {e}") from None
     if workers < 1:
@@ -466,25 +480,22 @@ def make_client(workers: int = 2, scheduler: Optional[str] = None):
     import signal
     import warnings
 
-    import dask
     # The worker processes start with Ctrl-C ignored (a disposition a child keeps): the client
     # alone answers it, by cancelling the runs and closing the cluster, instead of every worker
     # printing its own traceback.
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
     try:
-        # The scheduler of a LocalCluster lives in this process: its internal logs (1,000 entries
-        # per log and 100 past computations by default, each holding task data) grow the
-        # client's memory by about 6 KB a task over the first thousands of tasks (measured:
-        # +21 % from 250 to 2,500 small tasks; +4 % with these settings). Nobody reads them
-        # without a dashboard: keep them short.
-        with warnings.catch_warnings(), dask.config.set(SHORT_SCHEDULER_LOGS):
+        # the workers register (and the scheduler opens its streams to them) before LocalCluster
+        # returns; the client's streams open in Client()
+        with warnings.catch_warnings(), dask.config.set(SHORT_LOGS):
             warnings.filterwarnings("ignore", message="Port .* is already in use")  # its HTTP routes move on
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=40)
+            client = Client(cluster)
     finally:
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
-    return Client(cluster)
+    return client
 
 
 def close_client(client) -> None:
