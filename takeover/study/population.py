@@ -376,7 +376,7 @@ def run_population(pop: Population, n: int, out, *, workers: int = 2, scheduler:
     atomic_write(out / MANIFEST, lambda f: json.dump({**pop.manifest(), "strategies": list(pop.strategies),
                                                        "maneuvers": list(pop.maneuvers)}, f, indent=1))
     stored = dataset.columns("key", "index", "strategy", "maneuver")
-    done = set(stored["key"])
+    done = set(stored["key"])  # the stored keys only (resume); the keys written now are not kept
     total = n * len(pop.strategies) * len(pop.maneuvers)
     found = sum(i < n and s in pop.strategies and m in pop.maneuvers
                 for i, s, m in zip(stored["index"], stored["strategy"], stored["maneuver"]))
@@ -415,10 +415,11 @@ def run_population(pop: Population, n: int, out, *, workers: int = 2, scheduler:
                     if isinstance(results, Exception):
                         errors.extend((s.key, f"{type(results).__name__}: {results}") for s in group)
                         results = []
+                    # A key is written once without a set of the keys written now (a per-run
+                    # object in the client): the stored keys are left out of every group, each
+                    # driver's group is submitted once, and stream_chunks yields each once
+                    # (a retried task is the same future).
                     for spec, res in zip(group, results):
-                        if spec.key in done:  # a key is written once
-                            continue
-                        done.add(spec.key)
                         row = dataset_row(spec, index, params, res["row"])
                         buffer.append(row)
                         ran += 1
