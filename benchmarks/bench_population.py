@@ -61,6 +61,19 @@ def cpu_s() -> float:
     return t.user + t.system
 
 
+def children_cpu_s() -> float:
+    """CPU time of this process's children, theirs included (a LocalCluster's nannies and workers) [s]."""
+    import psutil
+    total = 0.0
+    for p in psutil.Process().children(recursive=True):
+        try:
+            t = p.cpu_times()
+        except psutil.Error:  # gone meanwhile
+            continue
+        total += t.user + t.system
+    return total
+
+
 # ------------------------------------------------------------------ the stand-in for a co-simulation
 @attrs.define
 class StandInResult:
@@ -101,6 +114,8 @@ class Measured:
     worker_rss: dict  #: worker -> peak RSS MB
     per_run: float  #: mean wall of a run in its worker [s]
     client_cpu: float  #: client CPU per run, from the first run stored to the last [s]
+    workers_cpu: float  #: the same of the local workers and nannies together [s]
+    steady: float  #: wall per run from the first run stored to the last [s]
 
 
 def one(runs: int, workers: int, seed: int, sample=(), stand_in: bool = False, **settings) -> Measured:
@@ -110,14 +125,15 @@ def one(runs: int, workers: int, seed: int, sample=(), stand_in: bool = False, *
     from takeover.study.sweep import close_client, make_client
 
     marks: dict = {}
-    per_run = [0.0, 0, 0.0, 0.0]  # sum, count, CPU at the first row, at the last: nothing kept per run
+    # sum, count, then (client CPU, workers' CPU, clock) at the first row and at the last:
+    # nothing kept per run
+    per_run = [0.0, 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)]
 
     def on_row(row, done):
         per_run[0] += row["wall_s"]
         per_run[1] += 1
-        per_run[3] = cpu_s()
-        if per_run[1] == 1:
-            per_run[2] = per_run[3]
+        if per_run[1] == 1 or done == runs:
+            per_run[2 if per_run[1] == 1 else 3] = (cpu_s(), children_cpu_s(), time.perf_counter())
         if done in sample:
             gc.collect()
             marks[done] = (rss_mb(), len(gc.get_objects()))
@@ -138,8 +154,35 @@ def one(runs: int, workers: int, seed: int, sample=(), stand_in: bool = False, *
         wall = time.perf_counter() - t0
     if out.errors or out.ran != runs:
         sys.exit(f"bench_population: {out.ran} of {runs} runs made, {len(out.errors)} lost: {out.errors[:2]}")
-    return Measured(wall, marks, out.worker_rss_mb, per_run[0] / max(per_run[1], 1),
-                    (per_run[3] - per_run[2]) / max(per_run[1] - 1, 1))
+    between = max(per_run[1] - 1, 1)
+    (c0, w0, t0), (c1, w1, t1) = per_run[2], per_run[3]
+    return Measured(wall, marks, out.worker_rss_mb, per_run[0] / max(per_run[1], 1), (c1 - c0) / between,
+                    (w1 - w0) / between, (t1 - t0) / between)
+
+
+def compare(runs: int, repeat: int, seed: int, settings: dict) -> None:
+    """Our cluster settings against Dask's defaults for :data:`takeover.study.sweep.QUIET` (the
+    short logs kept in both), interleaved ``repeat`` times on the same drivers; medians."""
+    from takeover.study import sweep
+
+    ours = sweep.CLUSTER_SETTINGS
+    got: dict[str, list[Measured]] = {"Dask's defaults": [], "ours": []}
+    for r in range(repeat):
+        for name in got:
+            sweep.CLUSTER_SETTINGS = ours if name == "ours" else sweep.SHORT_LOGS
+            try:
+                got[name].append(one(runs, 2, seed + r, **settings))
+            finally:
+                sweep.CLUSTER_SETTINGS = ours
+    med = lambda name, f: statistics.median(f(m) for m in got[name])  # noqa: E731
+    for name in got:
+        print(f"  {name:16} wall {med(name, lambda m: m.wall):6.1f} s incl. start-up, "
+              f"{1e3 * med(name, lambda m: m.steady):6.1f} ms a run after the first; CPU a run: client "
+              f"{1e3 * med(name, lambda m: m.client_cpu):5.2f} ms, workers and nannies "
+              f"{1e3 * med(name, lambda m: m.workers_cpu):6.1f} ms (medians of {repeat}; walls "
+              f"{', '.join(f'{m.wall:.1f}' for m in got[name])} s)")
+    ratio = med("Dask's defaults", lambda m: m.wall) / med("ours", lambda m: m.wall)
+    print(f"  wall, Dask's defaults / ours: {ratio:.3f}")
 
 
 def memory_line(n: int, m: Measured) -> tuple[str, float, float]:
@@ -183,6 +226,9 @@ def main(argv=None) -> int:
                     help="with --stand-in: the client's RSS and objects at K evenly spaced marks too")
     ap.add_argument("--in-flight", type=int, default=None, metavar="K", help="tasks in flight per worker")
     ap.add_argument("--batch-rows", type=int, default=None, metavar="R", help="rows per Parquet part")
+    ap.add_argument("--compare", type=int, default=0, metavar="R",
+                    help="only: --runs runs with our cluster settings against Dask's defaults, R times each, "
+                         "interleaved")
     args = ap.parse_args(argv)
     if args.runs is None:
         args.runs = 10_000 if args.stand_in else 400
@@ -194,6 +240,12 @@ def main(argv=None) -> int:
                 if v is not None}
     n = args.runs
     sample = {n // 10, n // 2, n} | {n * j // args.marks for j in range(1, args.marks + 1) if args.stand_in}
+    if args.compare:
+        print(f"load: {' '.join(f'{x:.2f}' for x in os.getloadavg())} (1, 5, 15 min) on {os.cpu_count()} cores")
+        print(f"{n} runs on 2 workers{' (stand-in)' if args.stand_in else ''}, side by side:")
+        compare(n, args.compare, args.seed, {**settings, "stand_in": args.stand_in})
+        print(f"load at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+        return 0
     if args.stand_in:
         m = one(n, 2, args.seed, sample=sample, stand_in=True, **settings)
         if args.json:

@@ -451,6 +451,16 @@ class SweepOutcome:
 SHORT_LOGS = {"distributed.admin.low-level-log-length": 100,
               "distributed.diagnostics.computations.max-history": 10,
               "distributed.admin.system-monitor.log-length": 120}
+#: ... and the periodic work of every Dask process that nobody reads without a dashboard: the
+#: event-loop tick (50 a second by default), the system monitor (2 a second), the workers'
+#: statistical profiler (a sample of the running thread's stack every 10 ms). Idle, our
+#: LocalCluster of 2 workers spent 35 ms/s of CPU in the client's process and 40-54 ms/s in the
+#: workers and nannies with Dask's defaults, 15 and 12.5 ms/s with these: about 3 % of a
+#: 2-core machine given back to the runs.
+QUIET = {"distributed.admin.tick.interval": "1s",
+         "distributed.admin.system-monitor.interval": "2s",
+         "distributed.worker.profile.enabled": False}
+CLUSTER_SETTINGS = {**SHORT_LOGS, **QUIET}
 
 
 def make_client(workers: int = 2, scheduler: Optional[str] = None):
@@ -463,15 +473,16 @@ def make_client(workers: int = 2, scheduler: Optional[str] = None):
     monitor's samples for an hour (two a second). They grew the client by about 13 objects and
     3 KB a task until they filled (``benchmarks/bench_population.py --stand-in``). Each log's
     length is read when the object that keeps it is made, so the client, the cluster and the
-    streams between them are all made under :data:`SHORT_LOGS`; the workers' processes get the
-    settings too (a nanny passes its configuration on). A worker that its nanny restarts later
+    streams between them are all made under :data:`CLUSTER_SETTINGS` (those logs short, the
+    periodic work of :data:`QUIET` less often); the workers' processes get the settings too (a
+    nanny passes its configuration on). A worker that its nanny restarts later
     registers outside them: the scheduler's stream to it keeps the default 1,000 messages."""
     import dask
     from distributed import Client, LocalCluster
 
     if scheduler:
         try:
-            with dask.config.set(SHORT_LOGS):  # the client's own stream to the scheduler
+            with dask.config.set(CLUSTER_SETTINGS):  # the client's own stream and event loop
                 return Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as e:
             raise SweepError(f"cannot connect to the Dask scheduler at {scheduler}: {e}") from None
@@ -487,7 +498,7 @@ def make_client(workers: int = 2, scheduler: Optional[str] = None):
     try:
         # the workers register (and the scheduler opens its streams to them) before LocalCluster
         # returns; the client's streams open in Client()
-        with warnings.catch_warnings(), dask.config.set(SHORT_LOGS):
+        with warnings.catch_warnings(), dask.config.set(CLUSTER_SETTINGS):
             warnings.filterwarnings("ignore", message="Port .* is already in use")  # its HTTP routes move on
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=40)
