@@ -239,9 +239,10 @@ class Population:
     def driver(self, index: int) -> dict[str, Any]:
         return draw(self.table, self.seed, index)
 
-    def specs(self, index: int) -> list[RunSpec]:
-        """The runs of driver ``index``: every strategy and maneuver."""
-        params = self.driver(index)
+    def specs(self, index: int, params: Optional[Mapping[str, Any]] = None) -> list[RunSpec]:
+        """The runs of driver ``index`` (its parameters ``params`` when drawn already): every
+        strategy and maneuver."""
+        params = self.driver(index) if params is None else params
         return [make_spec(self.name(index), params, s, m, {}, self.fingerprint, self.ordering, self.system)
                 for m in self.maneuvers for s in self.strategies]
 
@@ -385,9 +386,10 @@ def run_population(pop: Population, n: int, out, *, workers: int = 2, scheduler:
 
     def todo() -> Iterator[list[RunSpec]]:
         for i in range(n):
-            group = [s for s in pop.specs(i) if s.key not in done]
+            params = pop.driver(i)  # drawn once per driver
+            group = [s for s in pop.specs(i, params) if s.key not in done]
             if group:
-                under_way[group[0].driver] = (i, pop.driver(i))
+                under_way[group[0].driver] = (i, params)
                 yield group
 
     groups = todo()
