@@ -239,9 +239,10 @@ class Population:
     def driver(self, index: int) -> dict[str, Any]:
         return draw(self.table, self.seed, index)
 
-    def specs(self, index: int) -> list[RunSpec]:
-        """The runs of driver ``index``: every strategy and maneuver."""
-        params = self.driver(index)
+    def specs(self, index: int, params: Optional[Mapping[str, Any]] = None) -> list[RunSpec]:
+        """The runs of driver ``index`` (its parameters ``params`` when drawn already): every
+        strategy and maneuver."""
+        params = self.driver(index) if params is None else params
         return [make_spec(self.name(index), params, s, m, {}, self.fingerprint, self.ordering, self.system)
                 for m in self.maneuvers for s in self.strategies]
 
@@ -376,7 +377,7 @@ def run_population(pop: Population, n: int, out, *, workers: int = 2, scheduler:
     atomic_write(out / MANIFEST, lambda f: json.dump({**pop.manifest(), "strategies": list(pop.strategies),
                                                        "maneuvers": list(pop.maneuvers)}, f, indent=1))
     stored = dataset.columns("key", "index", "strategy", "maneuver")
-    done = set(stored["key"])
+    done = set(stored["key"])  # the stored keys only (resume); the keys written now are not kept
     total = n * len(pop.strategies) * len(pop.maneuvers)
     found = sum(i < n and s in pop.strategies and m in pop.maneuvers
                 for i, s, m in zip(stored["index"], stored["strategy"], stored["maneuver"]))
@@ -385,9 +386,10 @@ def run_population(pop: Population, n: int, out, *, workers: int = 2, scheduler:
 
     def todo() -> Iterator[list[RunSpec]]:
         for i in range(n):
-            group = [s for s in pop.specs(i) if s.key not in done]
+            params = pop.driver(i)  # drawn once per driver
+            group = [s for s in pop.specs(i, params) if s.key not in done]
             if group:
-                under_way[group[0].driver] = (i, pop.driver(i))
+                under_way[group[0].driver] = (i, params)
                 yield group
 
     groups = todo()
@@ -415,10 +417,11 @@ def run_population(pop: Population, n: int, out, *, workers: int = 2, scheduler:
                     if isinstance(results, Exception):
                         errors.extend((s.key, f"{type(results).__name__}: {results}") for s in group)
                         results = []
+                    # A key is written once without a set of the keys written now (a per-run
+                    # object in the client): the stored keys are left out of every group, each
+                    # driver's group is submitted once, and stream_chunks yields each once
+                    # (a retried task is the same future).
                     for spec, res in zip(group, results):
-                        if spec.key in done:  # a key is written once
-                            continue
-                        done.add(spec.key)
                         row = dataset_row(spec, index, params, res["row"])
                         buffer.append(row)
                         ran += 1
