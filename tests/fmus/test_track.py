@@ -10,7 +10,7 @@ import pytest
 from fmpy.validation import validate_fmu
 
 from fmus.common.errors import ParameterError
-from fmus.track.reference import Reference, ReferenceParams, read_table
+from fmus.track.reference import Reference, ReferenceParams, ramp, read_table
 from harness import open_fmu
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -200,6 +200,9 @@ BAD_TABLES = [
     ("0,0\n\n1,nan\n", 3, "finite"),
     ("t,y\nx,y\n0,0\n", 2, "is not a number"),
     ("0,0\n1,0\n2,0\n1.5,1\n", 4, "x = 1.5 is not greater than 2 on line 3"),  # the previous point, not the second
+    ("y_ref\n0,0\n1,1\n", 1, "found 1"),  # a header has the two columns' names
+    ("t,y,z\n0,0\n1,1\n", 1, "found 3"),
+    ("0,0\nt,y\n1,1\n", 2, "field 1 is not a number"),  # a header only before the first point
 ]
 
 
@@ -210,6 +213,10 @@ def test_bad_table_names_the_file_and_the_line(tmp_path, text, line, reason):
     with pytest.raises(ParameterError) as info:
         read_table(path)
     assert f"{path}, line {line}:" in str(info.value) and reason in str(info.value)
+    assert info.value.value == str(path)  # the value is the file's name as given, else its path
+    with pytest.raises(ParameterError) as info:
+        read_table(path, "bad.csv")
+    assert info.value.value == "bad.csv" and f"{path}, line {line}:" in str(info.value)
 
 
 def test_too_short_or_missing_table(tmp_path):
@@ -217,10 +224,25 @@ def test_too_short_or_missing_table(tmp_path):
     path.write_text("t,y\n0,1\n")
     with pytest.raises(ParameterError, match="at least 2 points"):
         read_table(path)
+    path.write_text("t,y\n0,1\n2,3\n")  # two are enough
+    x, y = read_table(path)
+    assert x.tolist() == [0.0, 2.0] and y.tolist() == [1.0, 3.0]
     with pytest.raises(ParameterError, match="file not found"):
         Reference(ReferenceParams(maneuver=2, table_file="no/such/file.csv"))
     with pytest.raises(ParameterError, match="table_file = '' is invalid: is empty"):
         Reference(ReferenceParams(maneuver=2))
+    with pytest.raises(ParameterError, match="table_file = '  ' is invalid: is empty"):
+        Reference(ReferenceParams(maneuver=2, table_file="  "))
+
+
+def test_unreadable_table_is_named(tmp_path):
+    """A folder or a file that is not UTF-8: an error naming the file, not a crash."""
+    latin = tmp_path / "latin.csv"
+    latin.write_bytes(b"t,y\n0,0\n1,\xe9\n")
+    for path, error in ((tmp_path, "IsADirectoryError"), (latin, "UnicodeDecodeError")):
+        with pytest.raises(ParameterError, match=f"cannot be read \\({error}\\)") as info:
+            read_table(path)
+        assert info.value.name == "table_file"
 
 
 def _init_errors(track_fmu, **params):
@@ -291,15 +313,17 @@ def test_reference_defaults_are_the_documented_ones():
 
 
 def test_linear_table_core_slope_on_every_segment(tmp_path):
-    """The core's linear table (array path): psi_ref is each segment's slope / v."""
+    """The core's linear table (array path): psi_ref is each segment's slope / v on [first point,
+    last point): the first segment's at the first point itself, 0 at the last and before the first."""
     path = tmp_path / "zigzag.csv"
-    path.write_text("0,0\n2,1\n3,-1\n5,0.5\n9,0.5\n")
+    path.write_text("0,0\n2,1\n3,-1\n5,0.5\n9,2.5\n")
     ref = Reference(ReferenceParams(maneuver=2, profile=0, table_file=str(path)))
-    t = np.array([1.0, 2.5, 4.0, 6.0, 9.5])
+    t = np.array([-1.0, 0.0, 1.0, 2.5, 4.0, 6.0, 9.0, 9.5])  # half-open, as the ramps: [0, 9) has a slope
     y, psi, psi_dot = ref.at(t)
-    np.testing.assert_allclose(y, [0.5, 0.0, -0.25, 0.5, 0.5], atol=1e-15)
-    np.testing.assert_allclose(psi, np.array([0.5, -2.0, 0.75, 0.0, 0.0]) / V, rtol=1e-14, atol=1e-18)
+    np.testing.assert_allclose(y, [0.0, 0.0, 0.5, 0.0, -0.25, 1.0, 2.5, 2.5], atol=1e-15)
+    np.testing.assert_allclose(psi, np.array([0.0, 0.5, 0.5, -2.0, 0.75, 0.5, 0.0, 0.0]) / V, rtol=1e-14, atol=1e-18)
     assert np.all(psi_dot == 0.0)
+    assert ref.at(1.0) == pytest.approx((0.5, 0.5 / V, 0.0), rel=1e-14)  # one float: the same table
 
 
 @pytest.mark.parametrize("profile, tol", [(-1, (2e-3, 2e-3, 4e-2)), (2, (1e-4, 5e-5, 1e-3))])
@@ -332,17 +356,55 @@ def test_distance_table_core(tmp_path):
     np.testing.assert_allclose(psi, [0.0, 1.5 / 60, 1.5 / 60, 0.0], atol=1e-15)  # dy/dd
 
 
-@pytest.mark.parametrize("name", ["lc_duration", "dlc_duration", "v"])
-def test_durations_and_speed_must_be_positive(name):
+@pytest.mark.parametrize("name", ["t_start", "lc_offset", "dlc_offset", "lc_duration", "dlc_duration", "v",
+                                  "dlc_hold"])
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+def test_non_finite_values_are_refused(name, value):
     with pytest.raises(ParameterError) as info:
-        ReferenceParams(**{name: 0.0}).validate()
+        ReferenceParams(**{name: value}).validate()
     assert info.value.name == name
+
+
+def test_a_bool_is_not_a_number_of_the_path():
+    for name in ("t_start", "lc_offset", "v", "dlc_hold"):
+        with pytest.raises(ParameterError) as info:
+            ReferenceParams(**{name: True}).validate()
+        assert info.value.name == name
+
+
+@pytest.mark.parametrize("name", ["lc_duration", "dlc_duration", "v"])
+@pytest.mark.parametrize("value", [0.0, -1.0])
+def test_durations_and_speed_must_be_positive(name, value):
+    with pytest.raises(ParameterError) as info:
+        ReferenceParams(**{name: value}).validate()
+    assert info.value.name == name
+    ReferenceParams(**{name: 0.25}).validate()  # any positive value, not only those above 1
+
+
+def test_the_hold_may_be_zero_not_negative():
+    ReferenceParams(maneuver=1, dlc_hold=0.0).validate()
+    with pytest.raises(ParameterError) as info:
+        ReferenceParams(maneuver=1, dlc_hold=-1.0).validate()
+    assert info.value.name == "dlc_hold"
+
+
+def test_the_spline_is_for_tables_only():
+    for maneuver in (0, 1):
+        with pytest.raises(ParameterError, match="applies to the table") as info:
+            ReferenceParams(maneuver=maneuver, profile=2).validate()
+        assert info.value.name == "profile"
+    ReferenceParams(maneuver=2, profile=2).validate()
 
 
 def test_table_found_in_the_resources_folder(tmp_path):
     from fmus.track.reference import resolve_table
     (tmp_path / "mine.csv").write_text("0,0\n1,1\n")
     assert resolve_table("mine.csv", str(tmp_path)) == tmp_path / "mine.csv"
+    # the Track's folder inside the resources (the FMU bundles it as resources/<package>/track)
+    bundled = tmp_path / "fmus" / "track" / "tables" / "theirs.csv"
+    bundled.parent.mkdir(parents=True)
+    bundled.write_text("0,0\n1,1\n")
+    assert resolve_table("tables/theirs.csv", str(tmp_path)) == bundled
 
 
 def test_three_point_spline_is_the_natural_one(tmp_path):
@@ -352,6 +414,29 @@ def test_three_point_spline_is_the_natural_one(tmp_path):
     path = tmp_path / "three.csv"
     path.write_text("0,0\n1,1\n2,0\n")
     ref = Reference(ReferenceParams(maneuver=2, profile=2, table_file=str(path)))
-    y, psi, psi_dot = ref.at(np.array([0.5, 1.0]))
+    y, psi, psi_dot = ref.at(np.array([0.5, 1.0, 1.5]))
     assert y[0] == pytest.approx(0.6875, abs=1e-14) and psi[0] == pytest.approx((1.5 - 1.5 * 0.25) / V, rel=1e-12)
     assert psi_dot[1] == pytest.approx(-3.0 / V, rel=1e-12)
+    # the last segment is the mirror image: y(1.5) = y(0.5), psi(1.5) = -psi(0.5)
+    assert y[2] == pytest.approx(0.6875, abs=1e-14) and psi[2] == pytest.approx(-psi[0], rel=1e-12)
+
+
+def test_ramp_refuses_an_unknown_profile():
+    """``ramp`` takes the effective profile (0 linear, 1 quintic): the default (-1) and the
+    spline (2) are resolved before it, so they are errors here, not a quintic by accident."""
+    for bad in (-1, 2):
+        with pytest.raises(ValueError, match=f"unknown profile {bad}"):
+            ramp(bad, np.array([0.5]))
+
+
+def test_four_point_spline_is_the_cubic_through_them(tmp_path):
+    """Not-a-knot through 4 points of y = x^3 is that cubic itself (the natural spline would
+    bend it straight at the ends): y, y' / v and y'' / v at 0.5 and 1.5 s."""
+    path = tmp_path / "cubic.csv"
+    path.write_text("0,0\n1,1\n2,8\n3,27\n")
+    ref = Reference(ReferenceParams(maneuver=2, profile=2, table_file=str(path)))
+    t = np.array([0.5, 1.5])
+    y, psi, psi_dot = ref.at(t)
+    np.testing.assert_allclose(y, t**3, rtol=1e-12)
+    np.testing.assert_allclose(psi, 3 * t**2 / V, rtol=1e-12)
+    np.testing.assert_allclose(psi_dot, 6 * t / V, rtol=1e-12)
