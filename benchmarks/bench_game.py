@@ -12,7 +12,9 @@ infinite horizon and the scheduled horizon (a sigmoid transition), and prints th
 the largest build time, how many sets failed, and the largest gain error of the maps
 against the exact solve (rtol 1e-12, through the public ``Game`` methods) at 7 random alphas
 (or times) per set: relative per player, the fading player of an end piece measured against
-1e-3 of its largest gain as the map does. Every set is a new game, so no process cache helps.
+1e-3 of its largest gain as the map does; for the receding horizon also against scipy's
+solve_ivp on the plain equations (rtol 1e-13) at 3 more alphas, a reference that shares no
+code with the solver. Every set is a new game, so no process cache helps.
 """
 from __future__ import annotations
 
@@ -80,6 +82,34 @@ def gain_error(core: PlayerCore, rng, transition) -> float:
     return worst
 
 
+def solve_ivp_gains(game, alpha):
+    """The frozen-horizon gains at ``alpha`` from the plain equations with scipy's solve_ivp
+    (rtol 1e-13): a reference independent of the project's integrator."""
+    from scipy.integrate import solve_ivp
+
+    A, F_A, F_D = game.A, game.F_A, game.F_D
+    Q_A, Q_D = (1 - alpha) * game.Q_A_max, alpha * game.Q_D_max
+    S = np.concatenate(((1 - alpha) * game.S_A_max.ravel(), alpha * game.S_D_max.ravel()))
+
+    def f(s, y):
+        P_A, P_D = y[:36].reshape(6, 6), y[36:].reshape(6, 6)
+        dA = A.T @ P_A + P_A @ A - P_A @ F_A @ P_A - P_A @ F_D @ P_D - P_D @ F_D @ P_A + Q_A
+        dD = A.T @ P_D + P_D @ A - P_D @ F_D @ P_D - P_D @ F_A @ P_A - P_A @ F_A @ P_D + Q_D
+        return -np.concatenate((dA.ravel(), dD.ravel()))
+
+    y = solve_ivp(f, (game.T, 0.0), S, method="DOP853", rtol=1e-13, atol=1e-18).y[:, -1]
+    return game.gains_from_P(y[:36].reshape(6, 6), y[36:].reshape(6, 6))
+
+
+def independent_error(core: PlayerCore, rng) -> float:
+    """Receding horizon only: the map's largest relative gain error against solve_ivp at 3 alphas."""
+    worst = 0.0
+    for a in rng.uniform(0, 1, 3):
+        for K, ref in zip(core.gain_map(a), solve_ivp_gains(core.game, a)):
+            worst = max(worst, error(K, ref, 0.0))
+    return worst
+
+
 MODES = ((0, "receding finite"), (1, "infinite"), (2, "scheduled"))
 
 
@@ -89,7 +119,7 @@ def measure(n: int, verbose: bool = True) -> dict:
     out = {}
     for solver, name in MODES:
         rng = np.random.default_rng(100 + solver)
-        times, errors, failed, exact_pieces = [], [], 0, 0
+        times, errors, failed, exact_pieces, independent = [], [], 0, 0, []
         for _ in range(n):
             params = draw(rng, solver)
             t0 = time.perf_counter()
@@ -104,7 +134,9 @@ def measure(n: int, verbose: bool = True) -> dict:
             m = core.schedule_map or core.gain_map
             exact_pieces += getattr(m, "n_exact", 0)
             errors.append(gain_error(core, rng, transition))
-        out[name] = dict(times=times, errors=errors, failed=failed, exact=exact_pieces)
+            if solver == 0:
+                independent.append(independent_error(core, rng))
+        out[name] = dict(times=times, errors=errors, failed=failed, exact=exact_pieces, independent=independent)
     return out
 
 
@@ -113,7 +145,8 @@ def line(label: str, r: dict, n: int) -> str:
         return f"  {label:24s}: every set failed"
     return (f"  {label:24s}: median {statistics.median(r['times']):6.2f} s, max {max(r['times']):6.2f} s; "
             f"failed {r['failed']}/{n}; exact-fallback pieces {r['exact']}; "
-            f"largest gain error vs the exact solve {max(r['errors']):.1e}")
+            f"largest gain error vs the exact solve {max(r['errors']):.1e}"
+            + (f", vs solve_ivp {max(r['independent']):.1e}" if r.get("independent") else ""))
 
 
 def before(rev: str, n: int) -> dict:

@@ -77,7 +77,7 @@ assert E5[N_STAGES] == 0.0 and E3[N_STAGES] == 0.0
 
 
 def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol: float, max_steps: int = 100_000,
-           groups: int = 0):
+           groups: int = 0, rows: int = 0, row_floor: float = 0.0):
     """Integrate ``y' = fun(t, y)`` from ``t0`` to ``t1`` with DOP853 (Hairer's tableau and
     step-size control), the error measured in the **max** norm over all components (scipy's
     ``solve_ivp`` uses an RMS norm, which over a large batch would let single members drift):
@@ -86,7 +86,12 @@ def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol: float, 
     ``groups`` > 0 splits ``y`` into that many equal blocks (e.g. one player's matrix of one
     batch member) and measures each component against ``rtol`` times its block's largest
     entry: each block is then accurate to ``rtol`` in its own max norm, which is what a gain
-    needs, without driving entries far below the block's scale to ``rtol`` of themselves."""
+    needs, without driving entries far below the block's scale to ``rtol`` of themselves.
+
+    ``rows`` > 0 (with ``groups``): each block is a ``rows`` x ``rows`` matrix and each entry is
+    measured against ``rtol`` times the largest entry of its row (at least ``row_floor`` times
+    the block's largest): every row, so every gain ``R^-1 B' P`` made of rows of a symmetric
+    ``P``, is then accurate to ``rtol`` of its own size, however small against the block's."""
     y = np.array(y0, dtype=float)
     span = t1 - t0
     if span == 0:
@@ -94,6 +99,14 @@ def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol: float, 
     shape = (groups, -1) if groups else (-1,)
 
     def scale_of(u, v):  # atol + rtol * the larger magnitude (per group or per component)
+        if rows:
+            au = np.abs(u).reshape(groups, rows, rows)
+            av = np.abs(v).reshape(groups, rows, rows)
+            m = np.maximum(au.max(axis=2), av.max(axis=2))  # (groups, rows)
+            if row_floor:
+                m = np.maximum(m, row_floor * m.max(axis=1, keepdims=True))
+            a = atol if np.ndim(atol) == 0 else np.asarray(atol)[:, None, None]
+            return np.broadcast_to(a + rtol * m[:, :, None], (groups, rows, rows)).reshape(groups, -1)
         if groups:
             m = np.maximum(np.abs(u).reshape(shape).max(axis=1), np.abs(v).reshape(shape).max(axis=1))
             return (atol + rtol * m)[:, None]  # atol: one value, or one per group
@@ -102,17 +115,17 @@ def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol: float, 
     direction = 1.0 if span > 0 else -1.0
     t = t0
     f = fun(t, y)
-    scale = scale_of(y, y).reshape(-1) if not groups else np.repeat(scale_of(y, y)[:, 0], y.size // groups)
+    scale = np.broadcast_to(scale_of(y, y), np.shape(y.reshape(shape))).reshape(-1)
     d0, d1 = np.abs(y / scale).max(), np.abs(f / scale).max()
     h = abs(span) * 1e-3 if d0 < 1e-5 or d1 < 1e-5 else min(abs(span), 0.01 * d0 / d1)
     K = np.empty((N_STAGES, y.size))
-    rows = [A[i, :i] for i in range(N_STAGES)]
+    stage_rows = [A[i, :i] for i in range(N_STAGES)]
     for _ in range(max_steps):
         h = min(h, abs(t1 - t))
         hs = h * direction
         K[0] = f
         for i in range(1, N_STAGES):
-            K[i] = fun(t + C[i] * hs, y + hs * (rows[i] @ K[:i]))
+            K[i] = fun(t + C[i] * hs, y + hs * (stage_rows[i] @ K[:i]))
         # the solution and both error estimates in one product (the FSAL stage does not enter
         # the estimates: E3[12] = E5[12] = 0), so a rejected step costs no 13th evaluation
         S = _COMBINE @ K

@@ -193,13 +193,17 @@ class _Piecewise:
         return (2.0 * x - a - b) / (b - a)
 
 
-def _normwise_error(d_A: int, floor: float = 0.0):
-    """Per point: the larger of both players' ``||approx - exact||_inf / ||exact||_inf``."""
+def _normwise_error(d_A: int, floor: float = 0.0, sizes=None):
+    """Per point: the larger of both players' ``||approx - exact||_inf / ||exact||_inf``, the
+    denominator at least ``floor`` times the player's size: ``sizes[i]`` if given (one for
+    the whole map), else its largest gain among the points measured (one piece's)."""
     def err(approx, exact, kind="plain"):
         out = np.zeros(len(exact))
-        for sl in (slice(0, d_A), slice(d_A, None)):
+        for i, sl in enumerate((slice(0, d_A), slice(d_A, None))):
             scale = np.abs(exact[:, sl]).max(axis=1)
-            scale = np.maximum(scale, floor * scale.max()) if floor else scale
+            if floor:
+                size = sizes[i] if sizes is not None and sizes[i] > 0 else scale.max()
+                scale = np.maximum(scale, floor * size)
             diff = np.abs(approx[:, sl] - exact[:, sl]).max(axis=1)
             out = np.maximum(out, np.where(scale > 0, diff / np.where(scale > 0, scale, 1.0), diff))
         return out
@@ -432,8 +436,10 @@ class ScheduleGainMap:
     ``t_E``). The gain at ``t`` is then constant for ``t <= b_first - T`` and for
     ``t >= b_last``, and smooth between the points ``b`` and ``b - T``; it is interpolated
     there piecewise (Chebyshev in t), verified against the exact scheduled solve to ``tol``
-    relative to ``max(||K(t)||, floor * max_t ||K||)`` (the floor, 1e-3, keeps the measure
-    meaningful where a gain rises from exactly zero when the transition enters the horizon).
+    relative to ``max(||K(t)||, floor * ||K_full||)`` per player, ``K_full`` its gain with full
+    authority (the frozen end where it has it; the floor, 1e-2, keeps the measure meaningful
+    where a gain rises from exactly zero when the transition enters the horizon, and matches
+    the tolerance the build's solves are integrated to).
     """
 
     def __init__(self, game: Game, schedule: Callable, breakpoints: Sequence[float],
@@ -455,7 +461,7 @@ class ScheduleGainMap:
         def exact(ts):
             P_A, P_D = solve_scheduled_batch(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max,
                                               game.R_A, game.R_D, ts, T, self.alpha, bps,
-                                              game.S_A_max, game.S_D_max, rtol=rtol, floor=floor)
+                                              game.S_A_max, game.S_D_max, rtol=rtol, floor=floor / 10)  # a tenth: the solves stay well inside the measure
             return np.hstack(((game.G_A @ P_A).reshape(len(ts), -1), (game.G_D @ P_D).reshape(len(ts), -1)))
 
         self._exact = exact
@@ -477,7 +483,11 @@ class ScheduleGainMap:
             self.K_before, self.K_after = (np.hstack((w[k, 0] * gA[k], w[k, 1] * gD[k])) for k in (0, 1))
         # the knots that bound smooth stretches of K(t); a common scale per player (the floor)
         inner = [k for k in knots[1:-1] if k - knots[0] > 1e-12 * max(1.0, abs(k))]
-        self._interp = _Piecewise(solve_requests, self.t_lo, self.t_hi, _normwise_error(d_A, floor), tol,
+        # each player's size over the whole map (the floor's reference): its gain with full
+        # authority, which the frozen ends hold (alpha = 0 before the schedule, 1 after it)
+        sizes = [max(np.abs(self.K_before[sl]).max(), np.abs(self.K_after[sl]).max())
+                 for sl in (slice(0, d_A), slice(d_A, None))]
+        self._interp = _Piecewise(solve_requests, self.t_lo, self.t_hi, _normwise_error(d_A, floor, sizes), tol,
                                   min_width=1e-6 * (self.t_hi - self.t_lo), breaks=inner, **_LEVELS["finite"])
         self.max_error, self.n_solves = self._interp.max_error, self._interp.n_solves
         self.pieces = self._interp.coeffs

@@ -46,7 +46,7 @@ class Game:
         n = self.n = self.A.shape[0]
         self.R_A = _mat_R(R_A, self.B_A.shape[1])
         self.R_D = _mat_R(R_D, self.B_D.shape[1])
-        self.Q_A_max, self.Q_D_max = _mat_Q(Q_A_max, n, "Q_A_max"), _mat_Q(Q_D_max, n, "Q_D_max")
+        self.Q_A_max, self.Q_D_max = _negligible_to_zero(_mat_Q(Q_A_max, n, "Q_A_max"), _mat_Q(Q_D_max, n, "Q_D_max"))
         self.S_A_max, self.S_D_max = _mat_Q(S_A_max, n, "S_A_max"), _mat_Q(S_D_max, n, "S_D_max")
         if not (math.isfinite(T) and T > 0):
             raise ValueError(f"horizon T = {T!r} must be a finite number > 0 s")
@@ -142,6 +142,21 @@ class Game:
             out_A[idx] = (self.G_A @ P[0]).ravel()
             out_D[idx] = (self.G_D @ P[1]).ravel()
         return np.array(out_A), np.array(out_D)
+
+
+#: a weight entry below this fraction of the game's largest weight is taken as zero
+NEGLIGIBLE_WEIGHT = 1e-15
+
+
+def _negligible_to_zero(Q_A, Q_D):
+    """Both players' weights with the entries below :data:`NEGLIGIBLE_WEIGHT` of the largest
+    set to zero. Their effect on any gain is below double-precision rounding, but a positive
+    one, however small (a drawn 1e-261), makes a state detectable on paper and so changes
+    which infinite-horizon games have a solution at an end of the authority interval: taken
+    as zero, the end is treated as the one it is numerically (docs/model.md)."""
+    scale = max(np.abs(Q_A).max(), np.abs(Q_D).max())
+    cut = NEGLIGIBLE_WEIGHT * scale
+    return (np.where(np.abs(Q_A) < cut, 0.0, Q_A), np.where(np.abs(Q_D) < cut, 0.0, Q_D))
 
 
 class Continuation:

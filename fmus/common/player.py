@@ -191,6 +191,8 @@ class PlayerCore:
             if self.mode == "infinite":
                 _check_detectable(self.game)
             self.gain_map = GainMap(self.game, "finite" if self.mode == "receding" else "infinite", tol)
+            if self.mode == "infinite":
+                _check_unresolved_ends(self.game, self.gain_map)
         self._own_gain = (self.gain_map.gain_A if role == "A" else self.gain_map.gain_D) \
             if self.gain_map is not None else None
         self._index = 0 if role == "A" else 1
@@ -215,6 +217,43 @@ class PlayerCore:
         [0, 1] (ignored with the scheduled horizon, which uses its own schedule).
         """
         return -float(self.gain(t, alpha) @ (np.asarray(x, float) - np.asarray(x_ref, float)))
+
+
+def _undetected_modes(A: np.ndarray, Q: np.ndarray):
+    """The states of the modes of ``A`` that do not decay by themselves (Re >= 0) and that ``Q``
+    does not see (PBH test), with their eigenvalues: ``[(eigenvalue, [state names])]``."""
+    lam, V = np.linalg.eig(A)
+    scale = max(np.abs(Q).max(), 1e-300)
+    out = []
+    for k in np.flatnonzero(lam.real >= -1e-12 * max(1.0, np.abs(lam).max())):
+        v = V[:, k] / np.abs(V[:, k]).max()
+        if np.abs(Q @ v).max() <= 1e-9 * scale:
+            out.append((lam[k], [STATE_NAMES[i] for i in np.flatnonzero(np.abs(v) > 1e-6)]))
+    return out
+
+
+def _check_unresolved_ends(game: Game, gain_map: GainMap) -> None:
+    """At an end of [0, 1] where the player with full authority alone leaves a mode that does
+    not decay unweighted, the infinite-horizon game has no stabilising solution, and the map
+    gives the limit of the other authorities' solutions, interpolated in its own variable. If
+    that limit could not be resolved (the map's end piece is an exact one, whose solve has no
+    solution at the end itself), the game is refused here, naming the weights, instead of the
+    run failing when alpha reaches that end."""
+    it = gain_map._interp
+    for end, i, player, name, Q in ((0.0, 0, "A", "ADAS", game.Q_A_max), (1.0, -1, "D", "driver", game.Q_D_max)):
+        if it.coeffs[i] is not None:
+            continue
+        missing = _undetected_modes(game.A, Q)
+        if not missing:
+            continue
+        states = sorted({s for _, ss in missing for s in ss}, key=STATE_NAMES.index)
+        eigs = ", ".join(f"{lam.real:.3g}" for lam, _ in missing)
+        names = ", ".join(f"Q_{player}_max[{s}]" for s in states)
+        raise GameSolverError(
+            f"solver = 1 (infinite horizon) has no stabilising solution at alpha = {end:g}: the {name} "
+            f"alone leaves the vehicle's modes with eigenvalue {eigs} (states {', '.join(states)}) unweighted "
+            f"({names} {'is' if len(states) == 1 else 'are'} 0), and the limit of the solutions next to that "
+            f"end could not be resolved; weight {'it' if len(states) == 1 else 'them'} or use a finite horizon")
 
 
 def _check_detectable(game: Game) -> None:

@@ -42,6 +42,10 @@ __all__ = [
 #: DOP853 tolerance of the reference integration
 REFERENCE_RTOL = 1e-12
 
+#: each row of each P_i is integrated to the tolerance of its own size (a gain is made of rows),
+#: down to this fraction of the matrix's largest entry (:func:`fmus.common.dop853.dop853`)
+ROW_FLOOR = 1e-6
+
 
 # --------------------------------------------------------------------------- inputs
 def _mat_B(B: np.ndarray, n: int) -> np.ndarray:
@@ -179,7 +183,7 @@ def _integrate(A, F_A, F_D, Q, q_of, P_A0, P_D0, span, w_A, w_D, rtol, atol, bre
     knots = [span[0], *[b for b in breaks if span[0] < b < span[1]], span[1]]
     try:
         for k, (a, b) in enumerate(zip(knots[:-1], knots[1:])):
-            y = dop853(rhs(k), a, b, y, rtol, atol, groups=2 * N)
+            y = dop853(rhs(k), a, b, y, rtol, atol, groups=2 * N, rows=n, row_floor=ROW_FLOOR)
     except IntegrationError as e:
         raise GameSolverError(f"the coupled Riccati integration {e}") from None
     P = y.reshape(2, N, n, n)

@@ -38,3 +38,39 @@ def test_player_scheduled_rejects_adaptive_transition():
     from fmus.common.transition import TransitionParams
     with pytest.raises(ParameterError, match="adaptive"):
         PlayerCore("D", PlayerParams(solver=2), transition=TransitionParams(strategy=5))
+
+
+def test_infinite_game_without_a_solution_at_alpha_0_names_the_adas_weights():
+    """A drawn game (tests/reliability/test_properties.py): the ADAS weights yaw rate and
+    steering rate only (its lateral-position weight 7.8e-261 is taken as 0, below 1e-15 of the
+    game's largest), so at alpha = 0, where it acts alone, y's integrator is seen by nobody and
+    the infinite-horizon game has no stabilising solution; the map cannot resolve the limit
+    there, so the game is refused at once, naming that weight (not when the run reaches alpha = 0)."""
+    from fmus.common.errors import GameSolverError
+    from fmus.common.player import PlayerCore, PlayerParams
+    from fmus.common.vehicle_data import VehicleParams
+
+    veh = VehicleParams(M=1496.8639464269995, Jz=3563.870378690725, lf=1.2552164720199703, lr=1.115193985061947,
+                        Cf=77609.52461962531, Cr=150000.0, i_s=29.94393437994278, Js=0.029331545223703487,
+                        Cs=0.7164102564102565, Ds=2.918098434528248e-150, v=47.99617506037344)
+    params = PlayerParams(vehicle=veh, Q_A_max=(1.8e-140, 37.94635004759043, 0.0, 7.8e-261, 0.0, 37.41540580853551),
+                          Q_D_max=(0.0, 13.8272058961759, 1.3e-60, 1.9, 28.31506863849385, 12.261070915436271),
+                          R_A=0.05, R_D=0.5, T_horizon=0.92, solver=1)
+    with pytest.raises(GameSolverError) as info:
+        PlayerCore("A", params)
+    message = str(info.value)
+    assert "\n" not in message and "alpha = 0" in message and "Q_A_max[y]" in message and "Q_D_max" not in message
+
+
+def test_negligible_weights_are_zero():
+    """A weight below 1e-15 of the game's largest changes no gain (it is below rounding):
+    the game takes it as 0, so the map of the receding horizon is the one of the exact zero."""
+    from fmus.common.game import Game
+    from game_reference import A, B
+
+    tiny = Game(A, B, B, np.diag([1e-200, 0, 0, 5.0, 0, 0]), np.diag([0, 0, 20.0, 4.0, 3e-17, 0]), 1.0, 1.0, 1.5)
+    zero = Game(A, B, B, np.diag([0, 0, 0, 5.0, 0, 0]), np.diag([0, 0, 20.0, 4.0, 0, 0]), 1.0, 1.0, 1.5)
+    assert np.array_equal(tiny.Q_A_max, zero.Q_A_max) and np.array_equal(tiny.Q_D_max, zero.Q_D_max)
+    for a in (0.0, 0.4, 1.0):
+        for K, K0 in zip(tiny.gains(a), zero.gains(a)):
+            assert np.array_equal(K, K0)

@@ -3,8 +3,9 @@ ranges. Every draw is a valid driver and ADAS tuning, so every run must finish w
 results: an error of any kind (a solver error included) is a failure of the test, reported
 with the parameters drawn. The share of finite runs is printed and asserted (all of them)
 by the last test. The one exception is a game without a solution (the infinite horizon with
-the lateral position weighted by neither player, by the test's own criterion): it must fail
-with a one-line error naming exactly those weights. Runs never hang (hypothesis deadline per example, pytest-timeout per test).
+the lateral position unweighted by a player: nowhere stabilisable if neither weights it, else
+not at the end where that player has full authority, by the test's own criterion): it may
+fail, with a one-line error naming those weights. Runs never hang (hypothesis deadline per example, pytest-timeout per test).
 
 Most examples run the paper's Algorithm 1 in process (``takeover.engine.reference``, the same cores as
 the FMUs, fast); a few go through the five FMUs (``takeover.engine.run.Runner``, one reused runner)."""
@@ -39,12 +40,11 @@ def parameters(draw):
             ov[f"Q_{player}_{state}"] = draw(st.one_of(st.just(0.0), st.floats(0.0, 50.0)))
         ov[f"R_{player}"] = draw(st.floats(0.05, 20.0))
     ov["T_horizon"] = draw(st.floats(0.3, 3.0))
-    # solver 2 (the scheduled horizon) is left out: with a long horizon its gain maps take up to
-    # ~40 s to build (finite, but beyond a test's budget; docs/reliability.md)
-    ov["solver"] = draw(st.integers(0, 1))
+    ov["solver"] = draw(st.integers(0, 2))
     t_S = draw(st.floats(0.0, 2.0))
     ov["t_S"], ov["t_E"] = t_S, t_S + draw(st.floats(0.1, 4.0))
-    ov["strategy"] = draw(st.integers(0, 5))
+    # the scheduled horizon (solver 2) needs a transition known in advance: strategies 0-4
+    ov["strategy"] = draw(st.integers(0, 4 if ov["solver"] == 2 else 5))
     ov["k"] = draw(st.floats(0.1, 30.0))
     ov["lambda"] = draw(st.floats(1.01, 10.0))
     ov["Arbiter.k1"] = draw(st.floats(-3.0, 3.0))
@@ -54,17 +54,29 @@ def parameters(draw):
 
 
 OUTCOMES = {"drawn": 0, "finite": 0, "no solution": 0}
+FINITE_BY_SOLVER = {0: 0, 1: 0, 2: 0}  # finished finite, per solver mode (0 receding, 1 infinite, 2 scheduled)
+
+
+def _unweighted_y(ov: dict) -> list:
+    """The players (of "A", "D") whose weight on the lateral position is 0 or negligible."""
+    q = [v for k, v in ov.items() if k.startswith("Q_")]
+    return [p for p in "AD" if ov[f"Q_{p}_y"] <= 1e-9 * max(max(q), 1e-300)]
 
 
 def _without_solution(ov: dict) -> bool:
-    """The test's own criterion for a game without a solution: the infinite horizon with the
-    lateral position weighted by neither player (y's integrator is then seen by nobody)."""
-    q = [v for k, v in ov.items() if k.startswith("Q_")]
-    return ov["solver"] == 1 and max(ov["Q_A_y"], ov["Q_D_y"]) <= 1e-9 * max(max(q), 1e-300)
+    """The test's own criterion for a game that may lack a solution: the infinite horizon
+    with the lateral position unweighted by a player (y's integrator is then seen by nobody
+    where that player has full authority: everywhere if neither weights it, else at alpha = 0
+    for the ADAS or 1 for the driver, an end whose limit the map may resolve, or not)."""
+    return ov["solver"] == 1 and bool(_unweighted_y(ov))
 
 
-def _names_the_bad_weights(message: str) -> bool:
-    return "\n" not in message.strip() and "Q_A_max[y]" in message and "Q_D_max[y]" in message
+def _names_the_bad_weights(message: str, ov: dict) -> bool:
+    """One line naming the y weight of every player that leaves it out (both if neither weights it)."""
+    missing = _unweighted_y(ov)
+    named = [p for p in "AD" if f"Q_{p}_max[y]" in message]
+    return "\n" not in message.strip() and bool(named) and set(named) <= set(missing) and \
+        (len(missing) < 2 or len(named) == 2)
 #: a failing example is reported as drawn: shrinking re-solves games for minutes
 NO_SHRINK = (Phase.explicit, Phase.reuse, Phase.generate)
 
@@ -89,13 +101,14 @@ def test_in_process_runs_finish_finite(fmus, ov):
     try:
         out = Algorithm1(component_values(_system(), ov)).simulate(250, 0.01)
     except Exception as e:  # only a game without a solution may fail, naming its weights
-        if _without_solution(ov) and type(e).__name__ == "GameSolverError" and _names_the_bad_weights(str(e)):
+        if _without_solution(ov) and type(e).__name__ == "GameSolverError" and _names_the_bad_weights(str(e), ov):
             OUTCOMES["no solution"] += 1
             return
         pytest.fail(f"{type(e).__name__}: {e} for {ov}")
     bad = [c for c, v in out.items() if not np.all(np.isfinite(v))]
     assert not bad, f"non-finite {bad} for {ov}"
     OUTCOMES["finite"] += 1
+    FINITE_BY_SOLVER[ov["solver"]] += 1
     tally("7 random valid parameter sets (in process): finite")
 
 
@@ -116,7 +129,7 @@ def test_fmu_runs_finish_finite(_runner, ov):
     runner = _CACHE["runner"]
     OUTCOMES["drawn"] += 1
     result = runner.run(ov, stop_time=2.0)
-    if not result.ok and _without_solution(ov) and _names_the_bad_weights(str(result.failure)):
+    if not result.ok and _without_solution(ov) and _names_the_bad_weights(str(result.failure), ov):
         OUTCOMES["no solution"] += 1
         return
     assert result.ok, f"{result.failure} for {ov}"
@@ -124,6 +137,7 @@ def test_fmu_runs_finish_finite(_runner, ov):
     assert result.record.n == 201 and np.all(np.isfinite(data)), ov
     assert result.metrics is not None and math.isfinite(result.metrics["E"])
     OUTCOMES["finite"] += 1
+    FINITE_BY_SOLVER[ov["solver"]] += 1
     tally("7 random valid parameter sets (FMUs): finite")
 
 
@@ -137,6 +151,9 @@ def test_share_of_finite_runs_is_all_of_them():
     share = OUTCOMES["finite"] / max(solvable, 1)
     print(f"\nrandom valid parameter sets: {OUTCOMES['finite']} of {solvable} games with a solution "
           f"finite (share {share:.2f}); {OUTCOMES['no solution']} of {OUTCOMES['drawn']} draws have none "
-          f"(infinite horizon, y weighted by neither player) and failed naming those weights")
+          f"(infinite horizon, y unweighted where a player has full authority) and failed naming those "
+          f"weights; finite by "
+          f"solver: receding {FINITE_BY_SOLVER[0]}, infinite {FINITE_BY_SOLVER[1]}, scheduled {FINITE_BY_SOLVER[2]}")
     assert OUTCOMES["drawn"] == N_DRAWS, f"{OUTCOMES['drawn']} draws ran, {N_DRAWS} expected (run the whole file)"
     assert solvable > 0 and share == 1.0
+    assert all(FINITE_BY_SOLVER.values()), FINITE_BY_SOLVER  # every solver mode was drawn
