@@ -3,6 +3,7 @@ equal to the same runs made one by one; resume; the report from its results."""
 from __future__ import annotations
 
 
+import numpy as np
 import pytest
 
 from dask_processes import dask_processes as start_dask
@@ -117,3 +118,15 @@ def test_execute_in_process_and_report(fmus_built, tmp_path):
         assert (tmp_path / link).is_file(), link
     for r in rep["summary"]:
         assert 0 <= r["n_E_mean"] <= 4
+    # the verdicts recomputed from the runs themselves: for how many drivers each strategy's
+    # raw error is below the other's, and the report's median paired difference
+    E = {(r["maneuver"], r["strategy"], r["driver"]): r["E"] for r in rows}
+    for claim in rep["claims"]:
+        if claim.metric != "raw" or " below " not in claim.claim:
+            continue
+        better, worse = claim.claim.split(" below ")
+        drivers = sorted({d for (m, s, d) in E if m == claim.maneuver})
+        gain = [(E[claim.maneuver, worse, d] - E[claim.maneuver, better, d]) / abs(E[claim.maneuver, worse, d])
+                for d in drivers]  # positive where the claim holds
+        assert claim.n == len(drivers) and claim.holds_for == sum(x > 0 for x in gain), claim
+        assert claim.median == pytest.approx(float(np.median(gain)), rel=1e-9, abs=1e-12), claim
