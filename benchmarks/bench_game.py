@@ -84,21 +84,14 @@ def gain_error(core: PlayerCore, rng, transition) -> float:
 
 def solve_ivp_gains(game, alpha):
     """The frozen-horizon gains at ``alpha`` from the plain equations with scipy's solve_ivp
-    (rtol 1e-13): a reference independent of the project's integrator."""
-    from scipy.integrate import solve_ivp
+    (rtol 1e-13; tests/game_reference.py): a reference independent of the project's integrator."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from game_reference import ref_coupled
 
-    A, F_A, F_D = game.A, game.F_A, game.F_D
-    Q_A, Q_D = (1 - alpha) * game.Q_A_max, alpha * game.Q_D_max
-    S = np.concatenate(((1 - alpha) * game.S_A_max.ravel(), alpha * game.S_D_max.ravel()))
-
-    def f(s, y):
-        P_A, P_D = y[:36].reshape(6, 6), y[36:].reshape(6, 6)
-        dA = A.T @ P_A + P_A @ A - P_A @ F_A @ P_A - P_A @ F_D @ P_D - P_D @ F_D @ P_A + Q_A
-        dD = A.T @ P_D + P_D @ A - P_D @ F_D @ P_D - P_D @ F_A @ P_A - P_A @ F_A @ P_D + Q_D
-        return -np.concatenate((dA.ravel(), dD.ravel()))
-
-    y = solve_ivp(f, (game.T, 0.0), S, method="DOP853", rtol=1e-13, atol=1e-18).y[:, -1]
-    return game.gains_from_P(y[:36].reshape(6, 6), y[36:].reshape(6, 6))
+    P_A, P_D = ref_coupled((1 - alpha) * game.Q_A_max, alpha * game.Q_D_max, game.R_A, game.R_D, T=game.T,
+                           S_A=(1 - alpha) * game.S_A_max, S_D=alpha * game.S_D_max,
+                           system=(game.A, game.B_A), rtol=1e-13, atol=1e-18)
+    return game.gains_from_P(P_A, P_D)
 
 
 def independent_error(core: PlayerCore, rng) -> float:

@@ -17,12 +17,15 @@ T = 1.5
 
 # ------------------------------------------------------------------ references
 def ref_coupled(Q_A, Q_D, R_A=1.0, R_D=1.0, T=T, S_A=None, S_D=None, alpha_of=None, t0=0.0,
-                breaks=()):
+                breaks=(), system=None, rtol=1e-12, atol=1e-14):
     """Feedback Nash Riccati ODEs, integrated backward in absolute time with solve_ivp.
 
     -dP_A/dt = A'P_A + P_A A - P_A F_A P_A - P_A F_D P_D - P_D F_D P_A + Q_A (and A <-> D);
-    with ``alpha_of``, Q_A = (1 - alpha(s)) Q_A, Q_D = alpha(s) Q_D.
+    with ``alpha_of``, Q_A = (1 - alpha(s)) Q_A, Q_D = alpha(s) Q_D. ``system``: ``(A, B)`` of
+    another vehicle (B of shape (6,) or (6, 1)); the paper's by default.
     """
+    A, Bc = (globals()["A"], globals()["Bc"]) if system is None else \
+        (np.asarray(system[0], float), np.asarray(system[1], float).reshape(6, 1))
     F_A, F_D = Bc @ Bc.T / R_A, Bc @ Bc.T / R_D
 
     def f(s, y):
@@ -38,7 +41,7 @@ def ref_coupled(Q_A, Q_D, R_A=1.0, R_D=1.0, T=T, S_A=None, S_D=None, alpha_of=No
                         (np.zeros((6, 6)) if S_D is None else S_D).ravel()))
     knots = [t0 + T] + sorted((b for b in breaks if t0 < b < t0 + T), reverse=True) + [t0]
     for a, b in zip(knots[:-1], knots[1:]):
-        sol = solve_ivp(f, (a, b), y, method="DOP853", rtol=1e-12, atol=1e-14)
+        sol = solve_ivp(f, (a, b), y, method="DOP853", rtol=rtol, atol=atol)
         y = sol.y[:, -1]
     return y[:36].reshape(6, 6), y[36:].reshape(6, 6)
 

@@ -200,7 +200,6 @@ def test_each_gain_accurate_to_the_tolerance_where_its_row_is_small():
     rate's, is about 1e-4 of P_D's largest entry). Error control against each block's largest
     entry left that row, so the gain, 1e-5 off at rtol 1e-10; measured against each row's own
     size the gains meet the tolerance. Reference: the plain equations with scipy's solve_ivp."""
-    from scipy.integrate import solve_ivp
     from fmus.common.vehicle_data import VehicleParams, vehicle_matrices
 
     veh = VehicleParams(M=2540.994852684382, Jz=2109.6594792835485, lf=0.7203466310464074, lr=0.85,
@@ -211,16 +210,8 @@ def test_each_gain_accurate_to_the_tolerance_where_its_row_is_small():
     Q_A = 0.7 * np.diag([0, 0, 0, 2.00001, 0, 26.57297312704004])
     Q_D = 0.3 * np.diag([0, 0, 41.620250779293656, 1.246206595182942, 0.8571428571428571, 21.830435151912482])
     R_A, R_D, T_h = 1 / 3, 19.01256949844743, 1.3
-    F_A, F_D = Bm @ Bm.T / R_A, Bm @ Bm.T / R_D
-
-    def f(s, y):
-        P_A, P_D = y[:36].reshape(6, 6), y[36:].reshape(6, 6)
-        dA = Am.T @ P_A + P_A @ Am - P_A @ F_A @ P_A - P_A @ F_D @ P_D - P_D @ F_D @ P_A + Q_A
-        dD = Am.T @ P_D + P_D @ Am - P_D @ F_D @ P_D - P_D @ F_A @ P_A - P_A @ F_A @ P_D + Q_D
-        return -np.concatenate((dA.ravel(), dD.ravel()))
-
-    y = solve_ivp(f, (T_h, 0.0), np.zeros(72), method="DOP853", rtol=1e-13, atol=1e-18).y[:, -1]
-    ref_A, ref_D = (Bm.T @ y[:36].reshape(6, 6))[0] / R_A, (Bm.T @ y[36:].reshape(6, 6))[0] / R_D
+    P_ref = ref_coupled(Q_A, Q_D, R_A, R_D, T=T_h, system=(Am, Bm), rtol=1e-13, atol=1e-18)
+    ref_A, ref_D = (Bm.T @ P_ref[0])[0] / R_A, (Bm.T @ P_ref[1])[0] / R_D
     for rtol in (1e-10, 1e-12):
         P_A, P_D = solve_finite(Am, Bm, Bm, Q_A, Q_D, R_A, R_D, T_h, rtol=rtol)
         K_A, K_D = (Bm.T @ P_A)[0] / R_A, (Bm.T @ P_D)[0] / R_D
