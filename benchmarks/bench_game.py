@@ -40,6 +40,9 @@ from fmus.common.player import PlayerCore, PlayerParams, transition_schedule  # 
 from fmus.common.transition import TransitionParams  # noqa: E402
 from fmus.common.vehicle_data import VehicleParams  # noqa: E402
 
+sys.path.insert(1, str(ROOT / "tests"))
+from game_reference import ref_coupled  # noqa: E402  (the tests' independent reference)
+
 VEHICLE = dict(M=1600.0, Jz=1800.0, lf=0.9, lr=1.7, Cf=45000.0, Cr=75000.0, i_s=16.0, Js=0.04, Cs=1.1, Ds=0.3)
 
 
@@ -85,9 +88,6 @@ def gain_error(core: PlayerCore, rng, transition) -> float:
 def solve_ivp_gains(game, alpha):
     """The frozen-horizon gains at ``alpha`` from the plain equations with scipy's solve_ivp
     (rtol 1e-13; tests/game_reference.py): a reference independent of the project's integrator."""
-    sys.path.insert(0, str(ROOT / "tests"))
-    from game_reference import ref_coupled
-
     P_A, P_D = ref_coupled((1 - alpha) * game.Q_A_max, alpha * game.Q_D_max, game.R_A, game.R_D, T=game.T,
                            S_A=(1 - alpha) * game.S_A_max, S_D=alpha * game.S_D_max,
                            system=(game.A, game.B_A), rtol=1e-13, atol=1e-18)

@@ -66,42 +66,31 @@ def main() -> int:
               f"sd {x.std():.4f} ({100 * (x.std() / sd - 1):+.2f} %), "
               + (f"correlation time {tc_hat:.4f} s ({100 * (tc_hat / tc - 1):+.2f} %)" if tc else f"white: lag-1 autocorrelation {rho:+.4f}"))
 
-    from harness import build_module, open_fmu  # noqa: E402
+    from harness import HUMAN_FACTORS, build_module, driver_run, open_fmu  # noqa: E402
     fmu_path = ROOT / "build" / "out" / "DriverPlayer.fmu"
     if not fmu_path.exists():
         print("build/out/DriverPlayer.fmu missing: make fmus")
         return 1
-    human = dict(t_react=0.4, T_ready=0.5, tau_delay=0.2, T_nm=0.1, noise_sd=0.3, noise_tc=0.15,
-                 noise_seed=42, T_max=5.0, t_S=0.2)
-
-    def steps(fmu, k0, n):
-        out = []
-        for k in range(k0, k0 + n):
-            fmu.set(alpha=min(1.0, k / 100), y=0.5 * math.sin(k / 20), psi=0.01 * math.cos(k / 30), y_ref=0.2)
-            out.append(tuple(fmu.get("T_D", "T_D_nash")))
-            fmu.slave.doStep(k * H, H)
-        return out
-
     fmu = open_fmu(fmu_path, "bench")
-    fmu.initialize(**human)
-    steps(fmu, 0, 300)
+    fmu.initialize(**HUMAN_FACTORS)
+    driver_run(fmu, 300)
     state = fmu.slave.getFMUstate()
     blob = fmu.slave.serializeFMUstate(state)
-    tail = steps(fmu, 300, 700)
+    tail = driver_run(fmu, 700, k0=300)
     fmu.slave.setFMUstate(state)
-    again = steps(fmu, 300, 700)
+    again = driver_run(fmu, 700, k0=300)
     fmu.slave.setFMUstate(fmu.slave.deSerializeFMUstate(blob))
-    from_bytes = steps(fmu, 300, 700)
+    from_bytes = driver_run(fmu, 700, k0=300)
     print(f"FMU rollback at t = 3 s over the next 7 s (700 steps, noise, delay, lag, ramp): "
           f"get/set bit for bit {again == tail}, serialized {len(blob)} bytes bit for bit {from_bytes == tail}")
     fmu.close()
-    for label, params in (("ideal driver", {}), ("all factors on", human)):
+    for label, params in (("ideal driver", {}), ("all factors on", HUMAN_FACTORS)):
         fmu = open_fmu(fmu_path, "bench")
         fmu.initialize(**params)
         times = []
         for _ in range(5):
             t0 = time.perf_counter()
-            steps(fmu, 0, 500)
+            driver_run(fmu, 500)
             times.append((time.perf_counter() - t0) / 500)
             fmu.slave.reset()
             fmu.initialize(**params)

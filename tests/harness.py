@@ -104,3 +104,42 @@ class FmuUnderTest:
 
 def open_fmu(path, instance_name: str = "instance") -> FmuUnderTest:
     return FmuUnderTest(path, instance_name)
+
+
+#: every human factor of the DriverPlayer switched on (docs/drivers.md), its request at t_S = 0.2 s
+HUMAN_FACTORS = dict(t_react=0.4, T_ready=0.5, tau_delay=0.2, T_nm=0.1, noise_sd=0.3, noise_tc=0.15,
+                     noise_seed=42, T_max=5.0, t_S=0.2)
+
+
+def driver_run(fmu, n, k0=0, h=0.01):
+    """Steps ``k0 .. k0 + n`` of a DriverPlayer under test with moving inputs (authority ramp,
+    lateral and heading errors): its ``(T_D, T_D_nash)`` before each step."""
+    import math
+    out = []
+    for k in range(k0, k0 + n):
+        fmu.set(alpha=min(1.0, k / 100), y=0.5 * math.sin(k / 20), psi=0.01 * math.cos(k / 30), y_ref=0.2)
+        out.append(tuple(fmu.get("T_D", "T_D_nash")))
+        fmu.slave.doStep(k * h, h)
+    return out
+
+
+def mutated_bytes(data, good: bytes, how: str, header: bytes, start: int = 0, flips: int = 6,
+                  random_size: int = 300, splice_size: int = 32) -> bytes:
+    """State bytes for the hostile-state tests, drawn with hypothesis's ``data``: ``how`` is
+    "random" (``header`` and random bytes), "flip" (1 to ``flips`` bits of ``good``), "cut" (a
+    prefix) or "splice" (random bytes inserted), changes at offset ``start`` or later; any other
+    ``how`` returns ``good``."""
+    from hypothesis import strategies as st
+    blob = bytearray(good)
+    if how == "random":
+        return header + data.draw(st.binary(max_size=random_size))
+    if how == "flip":
+        for _ in range(data.draw(st.integers(1, flips))):
+            i = data.draw(st.integers(start, len(blob) - 1))
+            blob[i] ^= 1 << data.draw(st.integers(0, 7))
+    elif how == "cut":
+        blob = blob[:data.draw(st.integers(start, len(blob) - 1))]
+    elif how == "splice":
+        i = data.draw(st.integers(start, len(blob)))
+        blob = blob[:i] + bytearray(data.draw(st.binary(min_size=1, max_size=splice_size))) + blob[i:]
+    return bytes(blob)

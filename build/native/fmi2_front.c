@@ -1312,39 +1312,35 @@ EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], si
     }
 }
 
-/* fmi2GetInteger / fmi2GetBoolean: the facade writes into a memoryview of the host's array */
-static fmi2Status get_ints(Front *f, const char *fn, int kind, int m, const fmi2ValueReference vr[],
-                           size_t nvr, int value[])
+/* fmi2Get/SetInteger and fmi2Get/SetBoolean: the facade reads (set) or writes into (get) a
+ * memoryview of the host's array; a set's values are checked against the variables first */
+static fmi2Status int_values(Front *f, const char *fn, int kind, int m, const fmi2ValueReference vr[],
+                             size_t nvr, int value[], int setting)
 {
     int gil;
     PyObject *args[2], *r;
     if (null_arrays(f, fn, nvr, vr, value)) return fmi2Error;
-    if (!check_refs(f, fn, vr, nvr, kind, NULL, 0)) return fmi2Error;
+    if (!check_refs(f, fn, vr, nvr, kind, setting ? value : NULL, setting ? 'i' : 0)) return fmi2Error;
     if (nvr == 0) return fmi2OK;
     gil = Py.GILState_Ensure();
     args[0] = view(vr, nvr, sizeof *vr, PYBUF_READ);
-    args[1] = view(value, nvr, sizeof *value, PYBUF_WRITE);
+    args[1] = view(value, nvr, sizeof *value, setting ? PYBUF_READ : PYBUF_WRITE);
     r = call(f, fn, m, args, 2);
     if (r) Py.DecRef(r);
     Py.GILState_Release(gil);
     return status_of(f, r ? fmi2OK : fmi2Error);
 }
 
+static fmi2Status get_ints(Front *f, const char *fn, int kind, int m, const fmi2ValueReference vr[],
+                           size_t nvr, int value[])
+{
+    return int_values(f, fn, kind, m, vr, nvr, value, 0);
+}
+
 static fmi2Status set_ints(Front *f, const char *fn, int kind, int m, const fmi2ValueReference vr[],
                            size_t nvr, const int value[])
 {
-    int gil;
-    PyObject *args[2], *r;
-    if (null_arrays(f, fn, nvr, vr, value)) return fmi2Error;
-    if (!check_refs(f, fn, vr, nvr, kind, value, 'i')) return fmi2Error;
-    if (nvr == 0) return fmi2OK;
-    gil = Py.GILState_Ensure();
-    args[0] = view(vr, nvr, sizeof *vr, PYBUF_READ);
-    args[1] = view(value, nvr, sizeof *value, PYBUF_READ);
-    r = call(f, fn, m, args, 2);
-    if (r) Py.DecRef(r);
-    Py.GILState_Release(gil);
-    return status_of(f, r ? fmi2OK : fmi2Error);
+    return int_values(f, fn, kind, m, vr, nvr, (int *)value, 1); /* only read: a PYBUF_READ view */
 }
 
 EXPORT fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,

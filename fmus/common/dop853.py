@@ -96,7 +96,7 @@ def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol: float, 
     span = t1 - t0
     if span == 0:
         return y
-    shape = (groups, -1) if groups else (-1,)
+    shape = (groups, rows, rows) if rows else ((groups, -1) if groups else (-1,))
 
     def scale_of(u, v):  # atol + rtol * the larger magnitude (per group or per component)
         if rows:
@@ -106,7 +106,7 @@ def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol: float, 
             if row_floor:
                 m = np.maximum(m, row_floor * m.max(axis=1, keepdims=True))
             a = atol if np.ndim(atol) == 0 else np.asarray(atol)[:, None, None]
-            return np.broadcast_to(a + rtol * m[:, :, None], (groups, rows, rows)).reshape(groups, -1)
+            return a + rtol * m[:, :, None]  # broadcasts over each row's entries
         if groups:
             m = np.maximum(np.abs(u).reshape(shape).max(axis=1), np.abs(v).reshape(shape).max(axis=1))
             return (atol + rtol * m)[:, None]  # atol: one value, or one per group

@@ -23,7 +23,7 @@ import numpy as np
 
 from .errors import GameSolverError
 from .game import Continuation, Game
-from .riccati import solve_scheduled_batch, vectorised_schedule
+from .riccati import full_authority_sizes, solve_scheduled_batch, vectorised_schedule
 
 __all__ = ["GainMap", "ScheduleGainMap", "MAP_TOL", "BUILD_RTOL"]
 
@@ -321,6 +321,13 @@ class GainMap:
         self._coef_A = [None if c is None else c[:, :d_A] for c in it.coeffs]
         self._coef_D = [None if c is None else c[:, d_A:] for c in it.coeffs]
 
+    @property
+    def exact_at_ends(self) -> tuple[bool, bool]:
+        """Whether the pieces at alpha = 0 and at alpha = 1 are solved exactly at each call
+        (no interpolant resolved them)."""
+        coeffs = self._interp.coeffs
+        return coeffs[0] is None, coeffs[-1] is None
+
     # building -------------------------------------------------------------------
     def _solve_requests(self, requests):
         """Exact values for the pieces' points: one batch for all plain pieces of a round."""
@@ -458,10 +465,14 @@ class ScheduleGainMap:
         d_A = game.G_A.shape[0] * game.n
         self._d_A = d_A
 
+        sizes = full_authority_sizes(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max, game.R_A,
+                                     game.R_D, T, game.S_A_max, game.S_D_max)
+
         def exact(ts):
             P_A, P_D = solve_scheduled_batch(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max,
                                               game.R_A, game.R_D, ts, T, self.alpha, bps,
-                                              game.S_A_max, game.S_D_max, rtol=rtol, floor=floor / 10)  # a tenth: the solves stay well inside the measure
+                                              game.S_A_max, game.S_D_max, rtol=rtol, floor=floor / 10,  # a tenth:
+                                              sizes=sizes)  # the solves stay well inside the measure
             return np.hstack(((game.G_A @ P_A).reshape(len(ts), -1), (game.G_D @ P_D).reshape(len(ts), -1)))
 
         self._exact = exact

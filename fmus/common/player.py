@@ -244,9 +244,9 @@ def _check_unresolved_ends(game: Game, gain_map: GainMap) -> None:
     that limit could not be resolved (the map's end piece is an exact one, whose solve has no
     solution at the end itself), the game is refused here, naming the weights, instead of the
     run failing when alpha reaches that end."""
-    it = gain_map._interp
-    for end, i, player, name, Q in ((0.0, 0, "A", "ADAS", game.Q_A_max), (1.0, -1, "D", "driver", game.Q_D_max)):
-        if it.coeffs[i] is not None:
+    for end, exact, player, name, Q in zip((0.0, 1.0), gain_map.exact_at_ends, "AD", ("ADAS", "driver"),
+                                           (game.Q_A_max, game.Q_D_max)):
+        if not exact:
             continue
         missing = _undetected_modes(game.A, Q)
         if not missing:
@@ -266,18 +266,12 @@ def _check_detectable(game: Game) -> None:
     every mode of the vehicle that does not decay by itself (Re >= 0: the heading and lateral
     position integrators, an unstable vehicle) is seen by one player's weights (PBH test on
     ``Q_A_max + Q_D_max``); else :class:`GameSolverError` names the weights that are 0."""
-    Q = game.Q_A_max + game.Q_D_max
-    lam, V = np.linalg.eig(game.A)
-    scale = max(np.abs(Q).max(), 1e-300)
-    for k in np.flatnonzero(lam.real >= -1e-12 * max(1.0, np.abs(lam).max())):
-        v = V[:, k] / np.abs(V[:, k]).max()
-        if np.abs(Q @ v).max() <= 1e-9 * scale:
-            states = [STATE_NAMES[i] for i in np.flatnonzero(np.abs(v) > 1e-6)]
-            names = ", ".join(f"Q_{p}_max[{s}]" for p in "AD" for s in states)
-            raise GameSolverError(
-                f"solver = 1 (infinite horizon) has no stabilising solution: the vehicle's mode with "
-                f"eigenvalue {lam[k].real:.3g} (states {', '.join(states)}) is weighted by neither "
-                f"player ({names} are 0); weight one of them or use a finite horizon")
+    for lam, states in _undetected_modes(game.A, game.Q_A_max + game.Q_D_max)[:1]:
+        names = ", ".join(f"Q_{p}_max[{s}]" for p in "AD" for s in states)
+        raise GameSolverError(
+            f"solver = 1 (infinite horizon) has no stabilising solution: the vehicle's mode with "
+            f"eigenvalue {lam.real:.3g} (states {', '.join(states)}) is weighted by neither "
+            f"player ({names} are 0); weight one of them or use a finite horizon")
 
 
 def _check_alpha(alpha: float) -> float:

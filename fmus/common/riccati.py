@@ -36,7 +36,7 @@ from .errors import GameSolverError
 __all__ = [
     "GameSolverError", "REFERENCE_RTOL", "riccati_rhs", "feedback_gains", "solve_finite",
     "solve_finite_batch", "solve_scheduled", "solve_scheduled_batch", "vectorised_schedule",
-    "solve_infinite", "are_residuals",
+    "solve_infinite", "are_residuals", "full_authority_sizes",
 ]
 
 #: DOP853 tolerance of the reference integration
@@ -257,8 +257,18 @@ def solve_finite_batch(A, B_A, B_D, Q_A, Q_D, R_A, R_D, T, S_A=None, S_D=None, *
 
 
 # --------------------------------------------------------------------- scheduled horizon
-#: the players' sizes with full authority of the last games (``floor`` of solve_scheduled_batch)
-_FULL_SIZES: dict = {}
+def full_authority_sizes(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T, S_A_max=None, S_D_max=None):
+    """Each player's size with full authority over a horizon ``T``: the largest entry of its
+    ``P_i`` when it plays alone with its full weights (two frozen solves, a scale only, rtol 1e-6)."""
+    A, B_A, B_D, G_A, G_D, F_A, F_D = _prepare(A, B_A, B_D, R_A, R_D)
+    n = A.shape[0]
+    QA, QD = _mat_Q(Q_A_max, n, "Q_A_max"), _mat_Q(Q_D_max, n, "Q_D_max")
+    SA, SD = _mat_Q(S_A_max, n, "S_A_max"), _mat_Q(S_D_max, n, "S_D_max")
+    zero = np.zeros((n, n))
+    P_A, P_D = _integrate(A, F_A, F_D, np.array([[QA, zero], [zero, QD]]), None, np.array([SA, zero]),
+                          np.array([zero, SD]), (0.0, float(T)), 1.0, 1.0, 1e-6, 1e-9 * max(
+                              np.abs(QA).max(), np.abs(QD).max(), 1e-300))
+    return float(np.abs(P_A[0]).max()), float(np.abs(P_D[1]).max())
 
 
 def vectorised_schedule(schedule: Callable) -> Callable[[np.ndarray], np.ndarray]:
@@ -291,7 +301,8 @@ def solve_scheduled(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, t, T, schedule, bre
 
 
 def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha, breakpoints,
-                           S_A_max=None, S_D_max=None, *, rtol=REFERENCE_RTOL, normalised=False, floor=0.0):
+                           S_A_max=None, S_D_max=None, *, rtol=REFERENCE_RTOL, normalised=False, floor=0.0,
+                           sizes=None):
     """Many horizon starts ``ts`` at once. Each member's segments between the schedule's
     breakpoints inside its horizon are mapped onto common unit segments (a per-member time
     warp), so the batch restarts at the breakpoints together; a member with fewer breakpoints
@@ -301,7 +312,8 @@ def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha,
     own size and ``floor`` times player ``i``'s size with full authority over the whole horizon
     (a frozen solve at alpha = 0 for the ADAS, 1 for the driver), the accuracy a gain needs when
     its error is measured against ``floor`` times its largest value (the scheduled gain map's
-    measure), instead of to ``rtol * 1e-3`` absolute; 0 (default): the reference accuracy."""
+    measure), instead of to ``rtol * 1e-3`` absolute; 0 (default): the reference accuracy.
+    ``sizes``: those players' sizes (:func:`full_authority_sizes`) if known, else solved here."""
     A, B_A, B_D, G_A, G_D, F_A, F_D = _prepare(A, B_A, B_D, R_A, R_D)
     n = A.shape[0]
     ts = np.asarray(ts, dtype=float)
@@ -333,19 +345,11 @@ def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha,
     P_A0 = (1.0 - a_end)[:, None, None] * SA
     P_D0 = a_end[:, None, None] * SD
     atol = rtol * 1e-3
-    if floor > 0:  # each player's size with full authority: two frozen members, a scale only
-        key = (A.tobytes(), F_A.tobytes(), F_D.tobytes(), QA.tobytes(), QD.tobytes(), SA.tobytes(),
-               SD.tobytes(), c_A, c_D, float(T))
-        size = _FULL_SIZES.get(key)
-        if size is None:
-            zero = np.zeros((n, n))
-            full_A, full_D = _integrate(A, F_A * c_A, F_D * c_D, np.array([[QA, zero], [zero, QD]]), None,
-                                        np.array([SA, zero]), np.array([zero, SD]), (0.0, float(T)), 1.0, 1.0,
-                                        1e-6, 1e-9)
-            size = _FULL_SIZES[key] = np.array([np.abs(full_A[0]).max(), np.abs(full_D[1]).max()])
-            while len(_FULL_SIZES) > 8:  # a map's rounds ask for the same game
-                _FULL_SIZES.pop(next(iter(_FULL_SIZES)))
-        atol = np.maximum(rtol * floor * np.repeat(size, N), atol)
+    if floor > 0:
+        if sizes is None:
+            sizes = full_authority_sizes(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T, S_A_max, S_D_max)
+        normalised_sizes = np.array([sizes[0] / c_A, sizes[1] / c_D])
+        atol = np.maximum(rtol * floor * np.repeat(normalised_sizes, N), atol)
     P_A, P_D = _integrate(A, F_A * c_A, F_D * c_D, Q, q_of, P_A0, P_D0, (0.0, float(m)), 1.0, 1.0,
                           rtol, atol, breaks=range(1, m))
     return P_A * c_A, P_D * c_D

@@ -18,7 +18,7 @@ from fmpy.fmi1 import FMICallException
 from scipy import stats
 
 from fmus.driver_player.human import HumanDriver, HumanParams, normal
-from harness import open_fmu
+from harness import HUMAN_FACTORS as HUMAN, driver_run as noisy_run, open_fmu
 
 H = 0.01
 K = np.array([0.0, 0.0, 10.0, 2.0, 0.0, 0.0])  # a gain [N m per state unit]
@@ -199,19 +199,6 @@ def test_fmu_lag_and_reaction(driver):
     expected = np.where(t > 0.8 + 1e-9, T_N * (1 - np.exp(-(t - 0.8) / 0.1)), 0.0)
     np.testing.assert_allclose(out, expected, rtol=1e-12, atol=1e-15)
     assert out[on] == 0.0 and out[on + 1] != 0.0
-
-
-def noisy_run(fmu, n, k0=0, record=None):
-    out = []
-    for k in range(k0, k0 + n):
-        fmu.set(alpha=min(1.0, k / 100), y=0.5 * math.sin(k / 20), psi=0.01 * math.cos(k / 30), y_ref=0.2)
-        out.append(tuple(fmu.get("T_D", "T_D_nash")))
-        fmu.slave.doStep(k * H, H)
-    return out
-
-
-HUMAN = dict(t_react=0.4, T_ready=0.5, tau_delay=0.2, T_nm=0.1, noise_sd=0.3, noise_tc=0.15,
-             noise_seed=42, T_max=5.0, t_S=0.2)
 
 
 def test_fmu_state_rollback_of_a_noisy_run_is_bit_identical(built_fmus, driver):

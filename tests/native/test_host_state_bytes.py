@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests"))
-from harness import open_fmu  # noqa: E402
+from harness import mutated_bytes, open_fmu  # noqa: E402
 
 CLEAN_ENV = {"PATH": "/usr/bin:/bin"}
 HEADER = b"TKS1\x03\x00\x00\x00"
@@ -44,19 +44,7 @@ def vehicle(built_fmus, tmp_path_factory):
 
 def _mutant(data, good: bytes) -> bytes:
     how = data.draw(st.sampled_from(["random", "flip", "cut", "splice", "good"]))
-    blob = bytearray(good)
-    if how == "random":
-        return HEADER + data.draw(st.binary(max_size=300))
-    if how == "flip":
-        for _ in range(data.draw(st.integers(1, 6))):
-            i = data.draw(st.integers(0, len(blob) - 1))
-            blob[i] ^= 1 << data.draw(st.integers(0, 7))
-    elif how == "cut":
-        blob = blob[:data.draw(st.integers(0, len(blob) - 1))]
-    elif how == "splice":
-        i = data.draw(st.integers(0, len(blob)))
-        blob = blob[:i] + bytearray(data.draw(st.binary(min_size=1, max_size=32))) + blob[i:]
-    return bytes(blob)
+    return mutated_bytes(data, good, how, HEADER)
 
 
 def _fmpy_verdict(fmu, blob: bytes) -> str:

@@ -23,7 +23,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from fmpy.fmi1 import FMICallException
-from harness import open_fmu
+from harness import mutated_bytes, open_fmu
 from reliability_tally import tally
 
 from fmus.common import state_codec
@@ -160,18 +160,8 @@ def test_random_and_mutated_bytes_give_ok_or_error_never_fatal(vehicle, good_blo
     how = data.draw(st.sampled_from(["random", "flip", "cut", "splice", "json"]))
     logging = data.draw(st.booleans())  # errors reach the host either way
     vehicle.slave.setDebugLogging(logging, [])
-    blob = bytearray(good_blob)
-    if how == "random":
-        blob = bytearray(FRONT_HEADER + data.draw(st.binary(max_size=400)))
-    elif how == "flip":
-        for _ in range(data.draw(st.integers(1, 8))):
-            i = data.draw(st.integers(8, len(blob) - 1))
-            blob[i] ^= 1 << data.draw(st.integers(0, 7))
-    elif how == "cut":
-        blob = blob[:data.draw(st.integers(8, len(blob) - 1))]
-    elif how == "splice":
-        i = data.draw(st.integers(8, len(blob)))
-        blob = blob[:i] + bytearray(data.draw(st.binary(min_size=1, max_size=64))) + blob[i:]
+    if how != "json":  # past the front's 8-byte header
+        blob = mutated_bytes(data, good_blob, how, FRONT_HEADER, start=8, flips=8, random_size=400, splice_size=64)
     else:  # a value in the JSON header replaced by another JSON value
         head, arrays = _header_of(good_blob)
         key = data.draw(st.sampled_from(sorted(head["state"])))
