@@ -76,8 +76,9 @@ _COMBINE = np.stack((B, E5[:N_STAGES], E3[:N_STAGES]))
 assert E5[N_STAGES] == 0.0 and E3[N_STAGES] == 0.0
 
 
-def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol: float, max_steps: int = 100_000,
-           groups: int = 0, rows: int = 0, row_floor: float = 0.0):
+def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol, max_steps: int = 100_000,
+           groups: int = 0, rows: int = 0, row_floor: float = 0.0, members: int = 0, breaks=(),
+           h_max=None):
     """Integrate ``y' = fun(t, y)`` from ``t0`` to ``t1`` with DOP853 (Hairer's tableau and
     step-size control), the error measured in the **max** norm over all components (scipy's
     ``solve_ivp`` uses an RMS norm, which over a large batch would let single members drift):
@@ -87,68 +88,149 @@ def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol: float, 
     batch member) and measures each component against ``rtol`` times its block's largest
     entry: each block is then accurate to ``rtol`` in its own max norm, which is what a gain
     needs, without driving entries far below the block's scale to ``rtol`` of themselves.
+    ``atol``: one value, or one per block.
 
     ``rows`` > 0 (with ``groups``): each block is a ``rows`` x ``rows`` matrix and each entry is
     measured against ``rtol`` times the largest entry of its row (at least ``row_floor`` times
     the block's largest): every row, so every gain ``R^-1 B' P`` made of rows of a symmetric
-    ``P``, is then accurate to ``rtol`` of its own size, however small against the block's."""
+    ``P``, is then accurate to ``rtol`` of its own size, however small against the block's.
+
+    ``members`` > 0 (with ``groups``, a multiple of it): ``y`` holds that many independent
+    problems, block ``g`` belonging to member ``g % members`` (``y`` of shape
+    ``(groups / members, members, ...)``, e.g. both players' matrices of each member), and
+    each member takes **its own steps**: its step size is controlled by its own error alone,
+    as if it were integrated by itself, and it leaves the batch when it reaches ``t1``. A
+    batch then costs the sum of its members' steps, not its size times the steps the hardest
+    member needs at each moment. ``breaks`` (between ``t0`` and ``t1``, in order): each member
+    restarts there on its own (a step ends on each break; the next starts afresh, with the
+    right-hand side of the next segment), so a jump of ``fun`` at a break is integrated
+    exactly. ``fun`` is then called as ``fun(t, y, idx, seg)``: the active members ``idx``,
+    their times ``t``, their state ``y`` (in the layout of ``y0``) and the segments ``seg``
+    they are in (0 before the first break). 0 (default): one step size for all of ``y``,
+    ``fun(t, y)`` with a scalar ``t``, and no breaks.
+
+    ``h_max``: None, or the largest step: one value, or with ``members`` one per member and
+    segment (an array ``(len(breaks) + 1, members)``); e.g. where the fast modes have decayed,
+    the steps would otherwise grow to the edge of the method's stability region (``h |lambda|``
+    near 6 for the fastest mode), where the embedded error estimate no longer bounds the error
+    (the fast components are no longer damped).
+    """
     y = np.array(y0, dtype=float)
     span = t1 - t0
     if span == 0:
         return y
-    shape = (groups, rows, rows) if rows else ((groups, -1) if groups else (-1,))
+    if members and (groups <= 0 or groups % members):
+        raise ValueError(f"members = {members} needs a number of groups that is a multiple of it, got {groups}")
+    if len(breaks) and not members:
+        raise ValueError("breaks need members (restart a batch at a break with one dop853 call per segment)")
+    M = members or 1
+    lead = groups // M if groups else 1  # blocks per member
+    call = fun if members else (lambda t, y, idx, seg: fun(t[0], y))
+    atol_g = None if np.ndim(atol) == 0 else np.asarray(atol, float).reshape(lead, M)
+    knots = np.array([t0, *breaks, t1], dtype=float)
+    last = len(knots) - 2  # the last segment
+    direction = 1.0 if span > 0 else -1.0
 
-    def scale_of(u, v):  # atol + rtol * the larger magnitude (per group or per component)
+    def shape_of(n):  # the blocks of n members
+        g = lead * n
+        return (g, rows, rows) if rows else ((g, -1) if groups else (-1,))
+
+    def scale_of(u, v, idx):  # atol + rtol * the larger magnitude (per group or per component)
+        a = atol if atol_g is None else atol_g[:, idx].reshape(-1)
+        shape = shape_of(len(idx))
         if rows:
-            au = np.abs(u).reshape(groups, rows, rows)
-            av = np.abs(v).reshape(groups, rows, rows)
+            au = np.abs(u).reshape(shape)
+            av = np.abs(v).reshape(shape)
             m = np.maximum(au.max(axis=2), av.max(axis=2))  # (groups, rows)
             if row_floor:
                 m = np.maximum(m, row_floor * m.max(axis=1, keepdims=True))
-            a = atol if np.ndim(atol) == 0 else np.asarray(atol)[:, None, None]
+            a = a if np.ndim(a) == 0 else a[:, None, None]
             return a + rtol * m[:, :, None]  # broadcasts over each row's entries
         if groups:
             m = np.maximum(np.abs(u).reshape(shape).max(axis=1), np.abs(v).reshape(shape).max(axis=1))
-            return (atol + rtol * m)[:, None]  # atol: one value, or one per group
-        return atol + rtol * np.maximum(np.abs(u), np.abs(v))
+            return (a + rtol * m)[:, None]  # atol: one value, or one per group
+        return a + rtol * np.maximum(np.abs(u), np.abs(v)).reshape(-1)
 
-    direction = 1.0 if span > 0 else -1.0
-    t = t0
-    f = fun(t, y)
-    scale = np.broadcast_to(scale_of(y, y), np.shape(y.reshape(shape))).reshape(-1)
-    d0, d1 = np.abs(y / scale).max(), np.abs(f / scale).max()
-    h = abs(span) * 1e-3 if d0 < 1e-5 or d1 < 1e-5 else min(abs(span), 0.01 * d0 / d1)
-    K = np.empty((N_STAGES, y.size))
+    def first_step(yv, f, idx, seg):  # Hairer's initial step from |y| / |y'| (per member)
+        n = len(idx)
+        shape = shape_of(n)
+        scale = np.broadcast_to(scale_of(yv, yv, idx), np.shape(yv.reshape(shape)))
+        d0 = (np.abs(yv.reshape(shape) / scale)).reshape(lead, n, -1).max(axis=(0, 2))
+        d1 = (np.abs(f.reshape(shape) / scale)).reshape(lead, n, -1).max(axis=(0, 2))
+        width = np.abs(knots[seg + 1] - knots[seg])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where((d0 < 1e-5) | (d1 < 1e-5), width * 1e-3, np.minimum(width, 0.01 * d0 / d1))
+
+    done_y = y.reshape(lead, M, -1)  # the members that reach t1 are written back into y
+    idx = np.arange(M)  # the active members
+    seg = np.zeros(M, dtype=int)  # and the segments they are in
+    yv = done_y.copy()  # their state, (blocks, active members, components)
+    t = np.full(M, float(t0))
+    f = call(t, yv.reshape(-1), idx, seg)
+    h = first_step(yv, f, idx, seg)
+    K = np.empty((N_STAGES, yv.size))
     stage_rows = [A[i, :i] for i in range(N_STAGES)]
     for _ in range(max_steps):
-        h = min(h, abs(t1 - t))
+        n = len(idx)
+        end = knots[seg + 1]
+        h = np.minimum(h, np.abs(end - t))
+        if h_max is not None:
+            h = np.minimum(h, h_max if np.ndim(h_max) == 0 else h_max[seg, idx])
         hs = h * direction
+        hy = hs[None, :, None]  # each member's step, over its components
         K[0] = f
         for i in range(1, N_STAGES):
-            K[i] = fun(t + C[i] * hs, y + hs * (stage_rows[i] @ K[:i]))
+            K[i] = call(t + C[i] * hs, (yv + hy * (stage_rows[i] @ K[:i]).reshape(yv.shape)).reshape(-1), idx, seg)
         # the solution and both error estimates in one product (the FSAL stage does not enter
         # the estimates: E3[12] = E5[12] = 0), so a rejected step costs no 13th evaluation
         S = _COMBINE @ K
-        y_new = y + hs * S[0]
-        scale = scale_of(y, y_new)
+        y_new = yv + hy * S[0].reshape(yv.shape)
+        shape = shape_of(n)
+        scale = scale_of(yv, y_new, idx)
         e5 = S[1].reshape(shape) / scale
         e3 = S[2].reshape(shape) / scale
         e5 *= e5
         denom = np.sqrt(e5 + 0.01 * e3 * e3)
         with np.errstate(invalid="ignore", divide="ignore"):
-            err = h * np.nanmax(np.where(denom > 0, e5 / denom, 0.0))
-        if not np.isfinite(err):
+            ratio = np.where(denom > 0, e5 / denom, 0.0).reshape(lead, n, -1)
+            err = h * np.nanmax(ratio, axis=(0, 2))
+        if not np.all(np.isfinite(err)):
             raise IntegrationError("diverged (non-finite values): "
                                   "the solution escapes to infinity within the horizon?")
-        if err <= 1.0:
-            t = t + hs
-            y = y_new
-            if (t1 - t) * direction <= 0 or abs(t1 - t) <= 4 * np.spacing(max(abs(t), abs(t1))):
-                return y
-            f = fun(t, y)
-            h *= min(10.0, 0.9 * err ** (-1 / 8)) if err > 0 else 10.0
-        else:
-            h *= max(0.2, 0.9 * err ** (-1 / 8))
-            if h < 1e-14 * abs(span):
-                raise IntegrationError("failed: step size too small")
+        accepted = err <= 1.0
+        # Hairer's factor 0.9 err^(-1/8) by the scalar power (numpy's vectorised one may differ in
+        # the last bit): a batch with one step size takes the very steps it always took
+        factor = np.array([0.9 * e ** (-1 / 8) if e > 0 else np.inf for e in err.tolist()])
+        h_next = np.where(accepted, np.minimum(10.0, factor), np.maximum(0.2, factor)) * h
+        if np.any(~accepted & (h_next < 1e-14 * abs(span))):
+            raise IntegrationError("failed: step size too small")
+        if accepted.any():
+            t = np.where(accepted, t + hs, t)
+            yv[:, accepted] = y_new[:, accepted]
+            reached = accepted & (((end - t) * direction <= 0)
+                                  | (np.abs(end - t) <= 4 * np.spacing(np.maximum(np.abs(t), np.abs(end)))))
+            finished = reached & (seg == last)
+            restart = reached & ~finished
+            if restart.any():  # on to the next segment, from its start
+                seg = seg + restart
+                t = np.where(restart, knots[seg], t)
+            moving = accepted & ~finished  # their new rates (the first of a restarted segment's)
+            if moving.all():
+                f = call(t, yv.reshape(-1), idx, seg)
+            elif moving.any():
+                fv = f.reshape(lead, n, -1)
+                fv[:, moving] = call(t[moving], yv[:, moving].reshape(-1), idx[moving], seg[moving]).reshape(
+                    lead, -1, fv.shape[2])
+            if restart.any():
+                h_next[restart] = first_step(yv[:, restart], f.reshape(lead, n, -1)[:, restart],
+                                             idx[restart], seg[restart])
+            if finished.any():
+                done_y[:, idx[finished]] = yv[:, finished]
+                if finished.all():
+                    return y
+                keep = ~finished
+                idx, seg, yv, t, h_next = idx[keep], seg[keep], yv[:, keep], t[keep], h_next[keep]
+                f = f.reshape(lead, n, -1)[:, keep].reshape(-1)
+                K = np.empty((N_STAGES, yv.size))
+        h = h_next
     raise IntegrationError(f"needed more than {max_steps} steps")

@@ -23,7 +23,7 @@ import numpy as np
 
 from .errors import GameSolverError
 from .game import Continuation, Game
-from .riccati import full_authority_sizes, solve_scheduled_batch, vectorised_schedule
+from .riccati import full_authority, solve_scheduled_batch, vectorised_schedule
 
 __all__ = ["GainMap", "ScheduleGainMap", "MAP_TOL", "BUILD_RTOL"]
 
@@ -465,14 +465,14 @@ class ScheduleGainMap:
         d_A = game.G_A.shape[0] * game.n
         self._d_A = d_A
 
-        sizes = full_authority_sizes(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max, game.R_A,
-                                     game.R_D, T, game.S_A_max, game.S_D_max)
+        full = full_authority(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max, game.R_A,
+                              game.R_D, T, game.S_A_max, game.S_D_max)
 
         def exact(ts):
             P_A, P_D = solve_scheduled_batch(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max,
                                               game.R_A, game.R_D, ts, T, self.alpha, bps,
                                               game.S_A_max, game.S_D_max, rtol=rtol, floor=floor / 10,  # a tenth:
-                                              sizes=sizes)  # the solves stay well inside the measure
+                                              full=full)  # the solves stay well inside the measure
             return np.hstack(((game.G_A @ P_A).reshape(len(ts), -1), (game.G_D @ P_D).reshape(len(ts), -1)))
 
         self._exact = exact

@@ -36,7 +36,7 @@ from .errors import GameSolverError
 __all__ = [
     "GameSolverError", "REFERENCE_RTOL", "riccati_rhs", "feedback_gains", "solve_finite",
     "solve_finite_batch", "solve_scheduled", "solve_scheduled_batch", "vectorised_schedule",
-    "solve_infinite", "are_residuals", "full_authority_sizes",
+    "solve_infinite", "are_residuals", "full_authority",
 ]
 
 #: DOP853 tolerance of the reference integration
@@ -45,6 +45,10 @@ REFERENCE_RTOL = 1e-12
 #: each row of each P_i is integrated to the tolerance of its own size (a gain is made of rows),
 #: down to this fraction of the matrix's largest entry (:func:`fmus.common.dop853.dop853`)
 ROW_FLOOR = 1e-6
+#: a scheduled solve's steps are kept below this over the rate of the equations' fastest mode
+#: (``h |lambda| <= 4``, inside DOP853's stability region, which ends near 6 on the real axis:
+#: at its edge the error estimate no longer bounds the error, :func:`fmus.common.dop853.dop853`)
+STIFF_LIMIT = 4.0
 
 
 # --------------------------------------------------------------------------- inputs
@@ -153,37 +157,50 @@ def _sym(P):
     return 0.5 * (P + np.swapaxes(P, -1, -2))
 
 
-def _integrate(A, F_A, F_D, Q, q_of, P_A0, P_D0, span, w_A, w_D, rtol, atol, breaks=()):
+def _integrate(A, F_A, F_D, Q, q_of, P_A0, P_D0, span, w_A, w_D, rtol, atol, breaks=(), own_steps=False,
+               h_max=None):
     """Integrate the batched coupled equations in backward time over ``span`` (segments
     between ``breaks``, restarting the integrator at each). ``Q``: both players' weights
     stacked, broadcastable to (2, N, n, n); ``q_of``: None (``Q`` constant) or
-    ``q_of(tau, k) -> (c, scale)``, the weights' factors ``c`` (2, N) at ``tau`` in segment ``k``
-    and the time-warp factor per member ``scale`` (N,): the segment is passed, not found from
-    ``tau``, since a step's last stage lies on the segment's end (where a lookup by ``tau``
-    would give the next segment's values: a jump that made the step control crawl). The full matrices are integrated with :func:`dop853`
-    (the right-hand side keeps them exactly symmetric)."""
+    ``q_of(tau, seg, idx) -> (c, scale)``, the weights' factors ``c`` (2, len(idx)) of the members
+    ``idx`` at their times ``tau`` in their segments ``seg`` and their time-warp factors
+    ``scale``: the segment is passed, not found from ``tau``, since a step's last stage lies on
+    the segment's end (where a lookup by ``tau`` would give the next segment's values: a jump
+    that made the step control crawl). The full matrices are integrated with :func:`dop853`
+    (the right-hand side keeps them exactly symmetric). ``own_steps``: each member with step
+    sizes of its own, restarting at the breaks on its own (``members`` of :func:`dop853`;
+    ``h_max``: None or the largest step per segment and member), else one step size for the
+    batch and a :func:`dop853` call per segment."""
     N = P_A0.shape[0]
     n = A.shape[0]
     F = np.stack((F_A, F_D))[:, None]
     w = np.stack(np.broadcast_arrays(np.asarray(w_A, float), np.asarray(w_D, float)))
     w = None if np.all(w == 1.0) else w.reshape(2, -1, 1, 1)
+    Q = np.asarray(Q)
+    every = np.arange(N)
 
-    def rhs(segment):
-        if q_of is None:
-            return lambda tau, y: _rhs_pair(y.reshape(2, N, n, n), A, F, Q, w).reshape(-1)
+    def subset(X, idx):  # the members idx of a stacked array (one for all: itself)
+        return X if X is None or X.shape[1] == 1 or len(idx) == N else X[:, idx]
 
-        def fun(tau, y):
-            c, scale = q_of(tau, segment)
-            d = _rhs_pair(y.reshape(2, N, n, n), A, F, Q, w, c)
+    def fun(tau, y, idx, seg):
+        c, scale = (None, None) if q_of is None else q_of(tau, seg, idx)
+        d = _rhs_pair(y.reshape(2, len(idx), n, n), A, F, subset(Q, idx), subset(w, idx), c)
+        if scale is not None:
             d *= scale[:, None, None]
-            return d.reshape(-1)
-        return fun
+        return d.reshape(-1)
 
     y = np.concatenate((_sym(P_A0).reshape(-1), _sym(P_D0).reshape(-1)))
-    knots = [span[0], *[b for b in breaks if span[0] < b < span[1]], span[1]]
+    inner = [b for b in breaks if span[0] < b < span[1]]
     try:
-        for k, (a, b) in enumerate(zip(knots[:-1], knots[1:])):
-            y = dop853(rhs(k), a, b, y, rtol, atol, groups=2 * N, rows=n, row_floor=ROW_FLOOR)
+        if own_steps:
+            y = dop853(fun, span[0], span[1], y, rtol, atol, groups=2 * N, rows=n, row_floor=ROW_FLOOR,
+                       members=N, breaks=inner, h_max=h_max)
+        else:
+            knots = [span[0], *inner, span[1]]
+            for k, (a, b) in enumerate(zip(knots[:-1], knots[1:])):
+                seg = np.full(N, k)
+                y = dop853(lambda tau, y, seg=seg: fun(tau, y, every, seg), a, b, y, rtol, atol,
+                           groups=2 * N, rows=n, row_floor=ROW_FLOOR)
     except IntegrationError as e:
         raise GameSolverError(f"the coupled Riccati integration {e}") from None
     P = y.reshape(2, N, n, n)
@@ -257,9 +274,13 @@ def solve_finite_batch(A, B_A, B_D, Q_A, Q_D, R_A, R_D, T, S_A=None, S_D=None, *
 
 
 # --------------------------------------------------------------------- scheduled horizon
-def full_authority_sizes(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T, S_A_max=None, S_D_max=None):
-    """Each player's size with full authority over a horizon ``T``: the largest entry of its
-    ``P_i`` when it plays alone with its full weights (two frozen solves, a scale only, rtol 1e-6)."""
+def full_authority(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T, S_A_max=None, S_D_max=None):
+    """``((size_A, size_D), rate)``: each player's size with full authority over a horizon ``T``,
+    the largest entry of its ``P_i`` when it plays alone with its full weights (two frozen
+    solves, a scale only, rtol 1e-6), and the rate [1/s] of the coupled equations' fastest mode:
+    twice the largest ``|eigenvalue|`` of ``A - F_A P_A - F_D P_D`` with both players' gains of
+    full authority at once (the modes of the equations for ``P_i`` move at sums of two of the
+    closed loop's; both full gains at once make a faster loop than a split of the authority)."""
     A, B_A, B_D, G_A, G_D, F_A, F_D = _prepare(A, B_A, B_D, R_A, R_D)
     n = A.shape[0]
     QA, QD = _mat_Q(Q_A_max, n, "Q_A_max"), _mat_Q(Q_D_max, n, "Q_D_max")
@@ -268,7 +289,8 @@ def full_authority_sizes(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T, S_A_max=Non
     P_A, P_D = _integrate(A, F_A, F_D, np.array([[QA, zero], [zero, QD]]), None, np.array([SA, zero]),
                           np.array([zero, SD]), (0.0, float(T)), 1.0, 1.0, 1e-6, 1e-9 * max(
                               np.abs(QA).max(), np.abs(QD).max(), 1e-300))
-    return float(np.abs(P_A[0]).max()), float(np.abs(P_D[1]).max())
+    rate = 2.0 * float(np.abs(np.linalg.eigvals(A - F_A @ P_A[0] - F_D @ P_D[1])).max())
+    return (float(np.abs(P_A[0]).max()), float(np.abs(P_D[1]).max())), rate
 
 
 def vectorised_schedule(schedule: Callable) -> Callable[[np.ndarray], np.ndarray]:
@@ -302,7 +324,7 @@ def solve_scheduled(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, t, T, schedule, bre
 
 def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha, breakpoints,
                            S_A_max=None, S_D_max=None, *, rtol=REFERENCE_RTOL, normalised=False, floor=0.0,
-                           sizes=None):
+                           full=None):
     """Many horizon starts ``ts`` at once. Each member's segments between the schedule's
     breakpoints inside its horizon are mapped onto common unit segments (a per-member time
     warp), so the batch restarts at the breakpoints together; a member with fewer breakpoints
@@ -313,7 +335,11 @@ def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha,
     (a frozen solve at alpha = 0 for the ADAS, 1 for the driver), the accuracy a gain needs when
     its error is measured against ``floor`` times its largest value (the scheduled gain map's
     measure), instead of to ``rtol * 1e-3`` absolute; 0 (default): the reference accuracy.
-    ``sizes``: those players' sizes (:func:`full_authority_sizes`) if known, else solved here."""
+
+    Each member is integrated with step sizes of its own (``members`` of
+    :func:`fmus.common.dop853.dop853`), kept below :data:`STIFF_LIMIT` over the rate of the
+    equations' fastest mode. ``full``: those players' sizes and that rate
+    (:func:`full_authority`) if known, else solved here."""
     A, B_A, B_D, G_A, G_D, F_A, F_D = _prepare(A, B_A, B_D, R_A, R_D)
     n = A.shape[0]
     ts = np.asarray(ts, dtype=float)
@@ -334,24 +360,28 @@ def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha,
     Q = np.stack((QA, QD))[:, None]
     c = np.empty((2, N))
 
-    def q_of(sigma, k):
-        s = bounds[k] - (sigma - k) * lengths[k]
-        np.minimum(np.maximum(s, bounds[k + 1] + eps, out=s), bounds[k] - eps, out=s)  # inside the segment
-        np.minimum(np.maximum(alpha(s), 0.0, out=c[1]), 1.0, out=c[1])
-        np.subtract(1.0, c[1], out=c[0])
-        return c, lengths[k]
+    def q_of(sigma, seg, idx):
+        end, start, length = bounds[seg, idx], bounds[seg + 1, idx], lengths[seg, idx]
+        s = end - (sigma - seg) * length
+        np.minimum(np.maximum(s, start + eps, out=s), end - eps, out=s)  # inside the segment
+        cs = c[:, :len(idx)]
+        np.minimum(np.maximum(alpha(s), 0.0, out=cs[1]), 1.0, out=cs[1])
+        np.subtract(1.0, cs[1], out=cs[0])
+        return cs, length
 
     a_end = np.clip(alpha(np.nextafter(ts + T, -np.inf)), 0.0, 1.0)
     P_A0 = (1.0 - a_end)[:, None, None] * SA
     P_D0 = a_end[:, None, None] * SD
+    sizes, rate = full if full is not None else full_authority(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T,
+                                                                S_A_max, S_D_max)
     atol = rtol * 1e-3
     if floor > 0:
-        if sizes is None:
-            sizes = full_authority_sizes(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T, S_A_max, S_D_max)
         normalised_sizes = np.array([sizes[0] / c_A, sizes[1] / c_D])
         atol = np.maximum(rtol * floor * np.repeat(normalised_sizes, N), atol)
+    with np.errstate(divide="ignore"):  # the step in warped time: each member's segment has its length
+        h_max = STIFF_LIMIT / (rate * lengths)
     P_A, P_D = _integrate(A, F_A * c_A, F_D * c_D, Q, q_of, P_A0, P_D0, (0.0, float(m)), 1.0, 1.0,
-                          rtol, atol, breaks=range(1, m))
+                          rtol, atol, breaks=range(1, m), own_steps=True, h_max=h_max)
     return P_A * c_A, P_D * c_D
 
 

@@ -52,3 +52,40 @@ def test_max_norm_keeps_every_member_of_a_batch_accurate():
 def test_divergence_is_an_integration_error():
     with pytest.raises(d.IntegrationError, match="diverged|step size"):
         d.dop853(lambda t, y: y * y, 0.0, 2.0, np.array([1.0]), rtol=1e-10, atol=1e-12)
+
+
+def test_members_take_their_own_steps_and_restart_at_the_breaks():
+    """Three decays whose rates jump at a break, as one batch of members: each meets the
+    tolerance against the analytic solution, agrees with its integration alone (to rounding),
+    and the batch evaluates the right-hand side for exactly as many member-steps as the three
+    integrations alone: each member's steps are its own."""
+    rates = np.array([[1e-3, 1.0, 30.0], [2.0, 0.5, 5.0]])  # (segment, member)
+    evals = [0]
+
+    def fun(t, y, idx, seg):
+        evals[0] += len(idx)
+        return -rates[seg, idx] * y
+
+    y = d.dop853(fun, 0.0, 1.0, np.ones(3), rtol=1e-10, atol=1e-30, groups=3, members=3, breaks=(0.4,))
+    batch = evals[0]
+    np.testing.assert_allclose(y, np.exp(-(0.4 * rates[0] + 0.6 * rates[1])), rtol=1e-9, atol=0)
+    evals[0] = 0
+    alone = [d.dop853(lambda t, y, idx, seg, j=j: fun(t, y, np.full(len(idx), j), seg), 0.0, 1.0, np.ones(1),
+                      rtol=1e-10, atol=1e-30, groups=1, members=1, breaks=(0.4,))[0] for j in range(3)]
+    np.testing.assert_allclose(y, alone, rtol=1e-14, atol=0)
+    assert batch == evals[0]
+
+
+def test_largest_step_per_member_and_segment():
+    """``h_max`` bounds each member's steps in each segment: a member held to 1/50 of a unit
+    segment takes at least 50 steps there (12 evaluations each), one without a bound a few."""
+    counts = np.zeros(2, int)
+
+    def fun(t, y, idx, seg):
+        np.add.at(counts, idx, 1)
+        return -y
+
+    h_max = np.array([[0.02, np.inf], [np.inf, np.inf]])  # (segment, member)
+    y = d.dop853(fun, 0.0, 2.0, np.ones(2), rtol=1e-8, atol=1e-30, groups=2, members=2, breaks=(1.0,), h_max=h_max)
+    np.testing.assert_allclose(y, np.exp(-2.0), rtol=1e-7)
+    assert counts[0] >= 12 * 50 and counts[1] < 12 * 20

@@ -182,6 +182,36 @@ def test_scheduled_matches_reference(t):
     assert rel(P_A, r_A) < 1e-11 and rel(P_D, r_D) < 1e-11  # measured 9.1e-13
 
 
+def test_scheduled_batch_steps_stay_inside_the_stability_region():
+    """A drawn game (bench_game's scheduled set 12: T = 2.88 s, heavy steering weights) at
+    horizons that straddle t_S, the ADAS alone over their first 1-2 s. Each member of a
+    scheduled batch takes its own steps; where alpha is constant the fast modes decay and the
+    steps grew to the edge of DOP853's stability region, where the error estimate no longer
+    bounds the error: the ADAS's gain was 2.4e-9 off at rtol 1e-10 (1e-13 at t = 1.055, by
+    luck). Held below STIFF_LIMIT over the fastest rate, every gain meets the tolerance.
+    Reference: the plain equations with scipy's solve_ivp."""
+    from fmus.common.riccati import solve_scheduled_batch
+    from fmus.common.vehicle_data import VehicleParams, vehicle_matrices
+
+    veh = VehicleParams(M=2960.8112831775456, Jz=2956.0647366528024, v=39.69756929973215, lf=1.349686453152104,
+                        lr=2.008456748467962, Cf=33078.23023277197, Cr=52345.455682097585,
+                        i_s=20.680470251837846, Js=0.04077232159875723, Cs=1.8772584368328373,
+                        Ds=0.4853849346209546)
+    Am, Bv = vehicle_matrices(veh)
+    Bm = np.asarray(Bv, float).reshape(6, 1)
+    Q_A = np.diag([0.0, 0.0, 32.91091710788462, 33.441357594567286, 0.0, 28.925306159174784])
+    Q_D = np.diag([8.738433836344145, 0.0, 35.276359472868904, 0.0, 38.74710563295849, 47.7201329887081])
+    R_A, R_D, T_h = 6.263847546025731, 13.016058431468592, 2.8794936328852043
+    ts = np.array([1.055, 1.189, 2.257])
+    P_A, P_D = solve_scheduled_batch(Am, Bm, Bm, Q_A, Q_D, R_A, R_D, ts, T_h, np.vectorize(linear_schedule),
+                                     (3.0, 8.0), rtol=1e-10, floor=1e-3)
+    for k, t in enumerate(ts):
+        r_A, r_D = ref_coupled(Q_A, Q_D, R_A, R_D, T=T_h, alpha_of=linear_schedule, t0=t, breaks=(3.0, 8.0),
+                               system=(Am, Bm), rtol=1e-13, atol=1e-18)
+        assert rel(Bm.T @ P_A[k], Bm.T @ r_A) < 1e-10, t  # measured <= 3.7e-12 (2.4e-9 before)
+        assert rel(Bm.T @ P_D[k], Bm.T @ r_D) < 1e-10, t  # measured <= 4.5e-13 (3.1e-9 before)
+
+
 def test_finite_batch_with_a_denormal_weight_stays_finite():
     """A player whose only weight is 5e-324 (drawn by the property test): its scale's inverse
     overflows; the solve must stay finite and match the same game with that weight at 0 to
