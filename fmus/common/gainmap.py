@@ -56,14 +56,15 @@ def _cheb_eval(c: np.ndarray, x) -> np.ndarray:
     return np.cos(np.multiply.outer(np.arccos(x), k)) @ c
 
 
-def _level_points(m: int, n_check: int):
+def _level_points(m: int, n_check: int, count: Optional[int] = None):
     """Masks over the ``3 m`` first-kind grid: the ``m`` nodes of level ``m`` (every third
     point, ``j = 1 mod 3``) and the fresh points it is checked at (module docstring of
-    :class:`_Piecewise`): ``max(n_check, m // 2)`` of the others, spread, both end ones included."""
+    :class:`_Piecewise`): ``max(n_check, m // 2)`` of the others (``count`` if given), spread,
+    both end ones included."""
     j = np.arange(3 * m)
     nodes = j % 3 == 1
     others = np.flatnonzero(~nodes)
-    n = min(len(others), max(n_check, m // 2))
+    n = min(len(others), max(n_check, m // 2) if count is None else count)
     check = np.zeros(3 * m, bool)
     check[others[np.unique(np.round(np.linspace(0, len(others) - 1, n)).astype(int))]] = True
     return nodes, check
@@ -88,11 +89,14 @@ class _Piecewise:
     ``err(3m) ~ err(m) (err(m) / err(m/3))^3``, or ``err(m0) < 1e-3`` at the first level), else
     replaced by an ``alternatives(a, b, kind)`` kind not yet tried on it, else bisected. A piece
     that still cannot be resolved (``max_pieces`` or ``min_width`` reached) is kept as an
-    *exact* piece (no coefficients): the caller solves exactly there.
+    *exact* piece (no coefficients): the caller solves exactly there. ``last_checks``: the
+    number of fresh points at the last level (``m_max``) if not the same rule as at the others
+    (the fresh points of the last level are never nodes of a finer one: they serve the check
+    alone).
     """
 
     def __init__(self, f, lo, hi, err, tol, m0=9, m_max=81, max_pieces=64, min_width=None,
-                 breaks=(), alternatives=None, n_check=5):
+                 breaks=(), alternatives=None, n_check=5, last_checks=None):
         self._tol, self._err, self._m_max = tol, err, m_max
         min_width = (hi - lo) * 1e-6 if min_width is None else min_width
         alternatives = alternatives or (lambda a, b, kind: ())
@@ -109,7 +113,7 @@ class _Piecewise:
             requests, needs = [], []
             for p in work:
                 m = p["m"]
-                nodes, check = _level_points(m, n_check)
+                nodes, check = _level_points(m, n_check, last_checks if m == m_max else None)
                 need = (nodes | check) & ~p["known"]
                 needs.append((nodes, check, need))
                 requests.append((p["kind"], p["a"], p["b"], _cheb_points(3 * m)[need]))
@@ -498,8 +502,10 @@ class ScheduleGainMap:
         # authority, which the frozen ends hold (alpha = 0 before the schedule, 1 after it)
         sizes = [max(np.abs(self.K_before[sl]).max(), np.abs(self.K_after[sl]).max())
                  for sl in (slice(0, d_A), slice(d_A, None))]
+        levels = _LEVELS["finite"]
         self._interp = _Piecewise(solve_requests, self.t_lo, self.t_hi, _normwise_error(d_A, floor, sizes), tol,
-                                  min_width=1e-6 * (self.t_hi - self.t_lo), breaks=inner, **_LEVELS["finite"])
+                                  min_width=1e-6 * (self.t_hi - self.t_lo), breaks=inner, **levels,
+                                  last_checks=levels["m_max"] // 6)  # as many as the level below
         self.max_error, self.n_solves = self._interp.max_error, self._interp.n_solves
         self.pieces = self._interp.coeffs
         self.n_exact = self._interp.n_exact
