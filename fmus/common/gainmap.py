@@ -448,9 +448,10 @@ class ScheduleGainMap:
     ``t >= b_last``, and smooth between the points ``b`` and ``b - T``; it is interpolated
     there piecewise (Chebyshev in t), verified against the exact scheduled solve to ``tol``
     relative to ``max(||K(t)||, floor * ||K_full||)`` per player, ``K_full`` its gain with full
-    authority (the frozen end where it has it; the floor, 1e-2, keeps the measure meaningful
-    where a gain rises from exactly zero when the transition enters the horizon, and matches
-    the tolerance the build's solves are integrated to).
+    authority (alone with its full weights, :func:`fmus.common.riccati.full_authority`; the
+    floor, 1e-2, keeps the measure meaningful where a gain rises from exactly zero when the
+    transition enters the horizon, and matches the tolerance the build's solves are integrated
+    to). The constant ends are solved with the pieces' first batch, to the build's tolerance.
     """
 
     def __init__(self, game: Game, schedule: Callable, breakpoints: Sequence[float],
@@ -481,27 +482,27 @@ class ScheduleGainMap:
 
         self._exact = exact
 
-        def solve_requests(requests):
-            """All pieces of a round in one batch."""
-            ts = [a + (b - a) * 0.5 * (u + 1.0) for _, a, b, u in requests]
-            values = exact(np.concatenate(ts))
-            return np.split(values, np.cumsum([len(t) for t in ts])[:-1])
-
-        # the constant ends: every member of the horizon sees one constant alpha
+        # the constant ends: every member of the horizon sees one constant alpha; without a frozen
+        # map they are solved as two more members of the first round's batch
         a_before = float(self.alpha(np.array([bps[0] - 1.0]))[0])
         a_after = float(self.alpha(np.array([bps[-1]]))[0])
         if frozen is not None:
             self.K_before, self.K_after = np.hstack(frozen(a_before)), np.hstack(frozen(a_after))
-        else:  # the two frozen-weight games, exact, in one batch
-            gA, gD = game.normalised_finite(np.array([a_before, a_after]))
-            w = np.array([[1.0 - a_before, a_before], [1.0 - a_after, a_after]])
-            self.K_before, self.K_after = (np.hstack((w[k, 0] * gA[k], w[k, 1] * gD[k])) for k in (0, 1))
-        # the knots that bound smooth stretches of K(t); a common scale per player (the floor)
+        ends = [] if frozen is not None else [np.array([bps[0] - 1.0 - T, bps[-1]])]
+
+        def solve_requests(requests):
+            """All pieces of a round in one batch (and the ends, in the first)."""
+            ts = [a + (b - a) * 0.5 * (u + 1.0) for _, a, b, u in requests]
+            values = exact(np.concatenate(ends + ts))
+            if ends:
+                (self.K_before, self.K_after), values = values[:2], values[2:]
+                ends.clear()
+            return np.split(values, np.cumsum([len(t) for t in ts])[:-1])
+
+        # the knots that bound smooth stretches of K(t); each player's size over the whole map (the
+        # floor's reference): its gain with full authority
         inner = [k for k in knots[1:-1] if k - knots[0] > 1e-12 * max(1.0, abs(k))]
-        # each player's size over the whole map (the floor's reference): its gain with full
-        # authority, which the frozen ends hold (alpha = 0 before the schedule, 1 after it)
-        sizes = [max(np.abs(self.K_before[sl]).max(), np.abs(self.K_after[sl]).max())
-                 for sl in (slice(0, d_A), slice(d_A, None))]
+        sizes = list(full.gains)
         levels = _LEVELS["finite"]
         self._interp = _Piecewise(solve_requests, self.t_lo, self.t_hi, _normwise_error(d_A, floor, sizes), tol,
                                   min_width=1e-6 * (self.t_hi - self.t_lo), breaks=inner, **levels,

@@ -25,7 +25,7 @@ interpolated gains are :mod:`fmus.common.gainmap`.
 from __future__ import annotations
 
 import math
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 from scipy.linalg import solve_continuous_are
@@ -36,7 +36,7 @@ from .errors import GameSolverError
 __all__ = [
     "GameSolverError", "REFERENCE_RTOL", "riccati_rhs", "feedback_gains", "solve_finite",
     "solve_finite_batch", "solve_scheduled", "solve_scheduled_batch", "vectorised_schedule",
-    "solve_infinite", "are_residuals", "full_authority",
+    "solve_infinite", "are_residuals", "full_authority", "FullAuthority",
 ]
 
 #: DOP853 tolerance of the reference integration
@@ -274,13 +274,21 @@ def solve_finite_batch(A, B_A, B_D, Q_A, Q_D, R_A, R_D, T, S_A=None, S_D=None, *
 
 
 # --------------------------------------------------------------------- scheduled horizon
-def full_authority(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T, S_A_max=None, S_D_max=None):
-    """``((size_A, size_D), rate)``: each player's size with full authority over a horizon ``T``,
-    the largest entry of its ``P_i`` when it plays alone with its full weights (two frozen
-    solves, a scale only, rtol 1e-6), and the rate [1/s] of the coupled equations' fastest mode:
-    twice the largest ``|eigenvalue|`` of ``A - F_A P_A - F_D P_D`` with both players' gains of
-    full authority at once (the modes of the equations for ``P_i`` move at sums of two of the
-    closed loop's; both full gains at once make a faster loop than a split of the authority)."""
+class FullAuthority(NamedTuple):
+    """Each player alone with full authority over the horizon (:func:`full_authority`)."""
+
+    sizes: tuple  #: the largest entry of its ``P_i``
+    gains: tuple  #: the largest entry of its gain ``R_i^-1 B_i' P_i``
+    rate: float  #: the rate [1/s] of the coupled equations' fastest mode
+
+
+def full_authority(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T, S_A_max=None, S_D_max=None) -> FullAuthority:
+    """Each player's size with full authority over a horizon ``T``: the largest entry of its
+    ``P_i`` and of its gain when it plays alone with its full weights (two frozen solves, a
+    scale only, rtol 1e-6), and the rate of the coupled equations' fastest mode: twice the
+    largest ``|eigenvalue|`` of ``A - F_A P_A - F_D P_D`` with both players' full-authority
+    ``P_i`` at once (the modes of the equations for ``P_i`` move at sums of two of the closed
+    loop's; both full gains at once make a faster loop than a split of the authority)."""
     A, B_A, B_D, G_A, G_D, F_A, F_D = _prepare(A, B_A, B_D, R_A, R_D)
     n = A.shape[0]
     QA, QD = _mat_Q(Q_A_max, n, "Q_A_max"), _mat_Q(Q_D_max, n, "Q_D_max")
@@ -290,7 +298,8 @@ def full_authority(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T, S_A_max=None, S_D
                           np.array([zero, SD]), (0.0, float(T)), 1.0, 1.0, 1e-6, 1e-9 * max(
                               np.abs(QA).max(), np.abs(QD).max(), 1e-300))
     rate = 2.0 * float(np.abs(np.linalg.eigvals(A - F_A @ P_A[0] - F_D @ P_D[1])).max())
-    return (float(np.abs(P_A[0]).max()), float(np.abs(P_D[1]).max())), rate
+    return FullAuthority((float(np.abs(P_A[0]).max()), float(np.abs(P_D[1]).max())),
+                         (float(np.abs(G_A @ P_A[0]).max()), float(np.abs(G_D @ P_D[1]).max())), rate)
 
 
 def vectorised_schedule(schedule: Callable) -> Callable[[np.ndarray], np.ndarray]:
@@ -338,8 +347,8 @@ def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha,
 
     Each member is integrated with step sizes of its own (``members`` of
     :func:`fmus.common.dop853.dop853`), kept below :data:`STIFF_LIMIT` over the rate of the
-    equations' fastest mode. ``full``: those players' sizes and that rate
-    (:func:`full_authority`) if known, else solved here."""
+    equations' fastest mode. ``full``: those players' sizes and that rate (:func:`full_authority`)
+    if known, else solved here."""
     A, B_A, B_D, G_A, G_D, F_A, F_D = _prepare(A, B_A, B_D, R_A, R_D)
     n = A.shape[0]
     ts = np.asarray(ts, dtype=float)
@@ -372,8 +381,9 @@ def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha,
     a_end = np.clip(alpha(np.nextafter(ts + T, -np.inf)), 0.0, 1.0)
     P_A0 = (1.0 - a_end)[:, None, None] * SA
     P_D0 = a_end[:, None, None] * SD
-    sizes, rate = full if full is not None else full_authority(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T,
-                                                                S_A_max, S_D_max)
+    if full is None:
+        full = full_authority(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T, S_A_max, S_D_max)
+    sizes, rate = full.sizes, full.rate
     atol = rtol * 1e-3
     if floor > 0:
         normalised_sizes = np.array([sizes[0] / c_A, sizes[1] / c_D])
