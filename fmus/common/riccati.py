@@ -368,11 +368,13 @@ def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha,
 
     Q = np.stack((QA, QD))[:, None]
     c = np.empty((2, N))
+    # per segment and member: its end, length and the range of times strictly inside it
+    segments = np.stack((bounds[:-1], lengths, bounds[1:] + eps, bounds[:-1] - eps))
 
     def q_of(sigma, seg, idx):
-        end, start, length = bounds[seg, idx], bounds[seg + 1, idx], lengths[seg, idx]
+        end, length, lo, hi = segments[:, seg, idx]
         s = end - (sigma - seg) * length
-        np.minimum(np.maximum(s, start + eps, out=s), end - eps, out=s)  # inside the segment
+        np.minimum(np.maximum(s, lo, out=s), hi, out=s)  # inside the segment
         cs = c[:, :len(idx)]
         np.minimum(np.maximum(alpha(s), 0.0, out=cs[1]), 1.0, out=cs[1])
         np.subtract(1.0, cs[1], out=cs[0])
