@@ -76,6 +76,16 @@ _COMBINE = np.stack((B, E5[:N_STAGES], E3[:N_STAGES]))
 assert E5[N_STAGES] == 0.0 and E3[N_STAGES] == 0.0
 
 
+def _max_last(a: np.ndarray) -> np.ndarray:
+    """The largest entry along the last (short) axis, as the elementwise maximum of its columns:
+    the same numbers as ``a.max(axis=-1)``, without numpy's cost per row of a reduction along a
+    short axis (a tenth of the time for 6 columns)."""
+    m = a[..., 0].copy()
+    for j in range(1, a.shape[-1]):
+        np.maximum(m, a[..., j], out=m)
+    return m
+
+
 def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol, max_steps: int = 100_000,
            groups: int = 0, rows: int = 0, row_floor: float = 0.0, members: int = 0, breaks=(),
            h_max=None):
@@ -139,11 +149,9 @@ def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol, max_ste
         a = atol if atol_g is None else atol_g[:, idx].reshape(-1)
         shape = shape_of(len(idx))
         if rows:
-            au = np.abs(u).reshape(shape)
-            av = np.abs(v).reshape(shape)
-            m = np.maximum(au.max(axis=2), av.max(axis=2))  # (groups, rows)
+            m = _max_last(np.maximum(np.abs(u), np.abs(v)).reshape(shape))  # (groups, rows)
             if row_floor:
-                m = np.maximum(m, row_floor * m.max(axis=1, keepdims=True))
+                m = np.maximum(m, row_floor * _max_last(m)[:, None])
             a = a if np.ndim(a) == 0 else a[:, None, None]
             return a + rtol * m[:, :, None]  # broadcasts over each row's entries
         if groups:
