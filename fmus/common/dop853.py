@@ -214,7 +214,10 @@ def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol, max_ste
             raise IntegrationError("failed: step size too small")
         if accepted.any():
             t = np.where(accepted, t + hs, t)
-            yv[:, accepted] = y_new[:, accepted]
+            if accepted.all():
+                yv = y_new
+            else:
+                yv[:, accepted] = y_new[:, accepted]
             reached = accepted & (((end - t) * direction <= 0)
                                   | (np.abs(end - t) <= 4 * np.spacing(np.maximum(np.abs(t), np.abs(end)))))
             finished = reached & (seg == last)
