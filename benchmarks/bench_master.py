@@ -5,15 +5,20 @@
 Prints: the median wall time of a whole run in the default (Gauss-Seidel) ordering, with and
 without initialization (the players tabulate their gains when initialization ends); per-step
 latency p50/p99; the cost of a step and its ratio to the in-process Algorithm 1 (plain numpy,
-same cores, no FMI), the two run alternately so that both see the same machine load; the
+same cores, no FMI), with the master's native tick (takeover/engine/stepper.c, the default
+when it is built) and with its Python loop, all three run alternately so that they see the
+same machine load; the
 same for libcosim and Ecos stepping the same .ssp (each in a child process, their
 fixed-step Jacobi algorithms) against our Jacobi ordering; and how a step splits between the
-calls into the FMUs and the master's own bookkeeping (routing values, recording, checks),
-the latter measured by running the same loop with the FMU calls replaced by no-op stubs.
+calls into the FMUs and the master's own bookkeeping (routing values, recording, checks) in
+the Python loop, the latter measured by running the same loop with the FMU calls replaced by
+no-op stubs.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import statistics
 import subprocess
 import sys
@@ -26,12 +31,26 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from takeover.engine import reference  # noqa: E402
+from takeover.engine import reference, stepper  # noqa: E402
 from takeover.engine.master import GaussSeidel  # noqa: E402
 from takeover.engine.recorder import Recorder  # noqa: E402
 from takeover.engine.run import Runner  # noqa: E402
 
 DLC = {"Track.maneuver": 1, "strategy": 5}
+
+
+@contextlib.contextmanager
+def python_loop():
+    """Runs in the block step with the master's Python loop instead of its native tick."""
+    saved = os.environ.get("TAKEOVER_STEPPER")
+    os.environ["TAKEOVER_STEPPER"] = "python"
+    try:
+        yield
+    finally:
+        if saved is None:
+            del os.environ["TAKEOVER_STEPPER"]
+        else:
+            os.environ["TAKEOVER_STEPPER"] = saved
 
 
 def stepping_wall(runner, ordering, overrides=DLC):
@@ -121,11 +140,15 @@ def main(argv=None) -> int:
         algo.simulate(n, 0.01)
         return time.perf_counter() - t0
 
-    # co-simulation and the in-process reference alternately, so both see the same load
-    whole, stepping, steps, ref_walls = [], [], [], []
+    # co-simulation with the native tick, with the Python loop, and the in-process reference
+    # alternately, so all three see the same load
+    print(f"the master steps with: {stepper.status()}")
+    whole, stepping, steps, ref_walls, loop = [], [], [], [], []
     for _ in range(args.repeat):
         w, s, st = stepping_wall(runner, "gauss-seidel")
         whole.append(w), stepping.append(s), steps.append(st)
+        with python_loop():
+            loop.append(stepping_wall(runner, "gauss-seidel")[1])
         ref_walls.append(in_process())
     st = np.concatenate(steps) * 1e6
     ref = statistics.median(ref_walls)
@@ -139,10 +162,11 @@ def main(argv=None) -> int:
           "run alternately:")
     print(f"  in-process                {ref / n * 1e6:.1f} us/step (median of {len(ref_walls)}); "
           f"building the cores {build:.3f} s")
-    print(f"  co-simulation (ours, GS)  {statistics.median(stepping) / n * 1e6:.1f} us/step   "
-          f"ratio co-simulation/in-process  {statistics.median(stepping) / ref:.2f}   target <= 2.5")
-    print(f"  (median of the run-by-run ratios: "
-          f"{statistics.median(a / b for a, b in zip(stepping, ref_walls)):.2f})")
+    for label, walls in (("ours, GS", stepping), ("ours, GS, Python loop", loop)):
+        print(f"  co-simulation ({label + ')':22s} {statistics.median(walls) / n * 1e6:.1f} us/step   "
+              f"ratio co-simulation/in-process  {statistics.median(walls) / ref:.2f}   target <= 2.5")
+        print(f"    (median of the run-by-run ratios: "
+              f"{statistics.median(a / b for a, b in zip(walls, ref_walls)):.2f})")
 
     jw, js, jref = [], [], []
     for _ in range(max(3, args.repeat // 2)):
@@ -165,8 +189,9 @@ def main(argv=None) -> int:
               f"({load:.3f} s load)   ratio ours/{label} {statistics.median(js) / run:.3f}")
 
     total, own = bookkeeping_per_step(runner, n)
-    per_step = np.median(st)
-    print("\nPer-step split (default ordering):")
+    with python_loop():
+        per_step = np.median(stepping_wall(runner, "gauss-seidel")[2]) * 1e6
+    print("\nPer-step split (default ordering, the Python loop: its FMU calls can be stubbed):")
     print(f"  whole step (p50)          {per_step:.1f} us")
     print(f"  master's own bookkeeping  {own * 1e6:.1f} us  (routing, recording, finiteness check, loop)"
           f"   target <= 20 us")

@@ -19,7 +19,8 @@ Each FMU folder ``fmus/<name>/`` holds one facade script ``<name>_fmu.py`` with 
   (glibc 2.17 or newer); ``resources/python.txt`` names the build's Python.
 
 An FMU is rebuilt only when a hash of everything that goes into it changes; the hash
-sits beside the FMU as ``<Model>.fmu.sha256``.
+sits beside the FMU as ``<Model>.fmu.sha256``. With all of them it compiles the master's
+native tick, ``build/out/native/stepper-<hash>.so`` (``takeover/engine/stepper.py``).
 """
 from __future__ import annotations
 
@@ -170,6 +171,10 @@ def build_all(force: bool = False, only: list[str] | None = None, quiet: bool = 
             what = f"built in {time.perf_counter() - t0:.2f} s" if rebuilt else "up to date"
             print(f"{path.relative_to(ROOT)}: {what}")
         built.append(path)
+    if not only:  # with every FMU, the master's native tick (takeover/engine/stepper.py)
+        stepper = native.compile_stepper()
+        if not quiet:
+            print(f"{stepper.relative_to(ROOT)}: the master's native tick")
     return built
 
 

@@ -9,6 +9,7 @@ an FMU ships. It is compiled with ``zig cc`` (the ``ziglang`` package) for
 machine's glibc. See ``docs/native_hosts.md``.
 
     compile_front(out_dir)      -> the compiled front (cached by a hash of its sources)
+    compile_stepper(out_dir)    -> the master's native tick (takeover/engine/stepper.c)
     fmu_files(model_id)         -> archive name -> file path or bytes, for build_one
     source_digest()             -> what goes into an FMU's content hash
 """
@@ -64,25 +65,39 @@ def source_digest() -> str:
     return h.hexdigest()
 
 
-def compile_front(out_dir: Path | str = DEFAULT_OUT) -> Path:
-    """Compile the front library once per source hash; returns the cached ``.so``."""
+def _compile(name: str, source: Path, digest: str, out_dir: Path, libs: list[str]) -> Path:
+    """Compile ``source`` into ``out_dir/<name>-<digest>.so`` once (the cached file when it
+    exists); older builds of it are removed."""
     out_dir = Path(out_dir)
-    target = out_dir / f"fmi2_front-{source_digest()[:16]}.so"
+    target = out_dir / f"{name}-{digest}.so"
     if target.exists():
         return target
     out_dir.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
     os.close(fd)
-    cmd = [*compiler(), *CFLAGS, "-I", str(NATIVE), "-o", tmp, str(SOURCES[0]), *LIBS]
+    cmd = [*compiler(), *CFLAGS, "-I", str(source.parent), "-o", tmp, str(source), *libs]
     result = subprocess.run(cmd, capture_output=True, text=True)
     if result.returncode != 0:
         os.unlink(tmp)
-        raise SystemExit(f"compiling the front library failed:\n{' '.join(cmd)}\n{result.stderr}")
+        raise SystemExit(f"compiling {source.name} failed:\n{' '.join(cmd)}\n{result.stderr}")
     os.replace(tmp, target)
-    for stale in out_dir.glob("fmi2_front-*.so"):  # builds of older sources
+    for stale in out_dir.glob(f"{name}-*.so"):  # builds of older sources
         if stale != target:
             stale.unlink(missing_ok=True)
     return target
+
+
+def compile_front(out_dir: Path | str = DEFAULT_OUT) -> Path:
+    """Compile the front library once per source hash; returns the cached ``.so``."""
+    return _compile("fmi2_front", SOURCES[0], source_digest()[:16], out_dir, LIBS)
+
+
+def compile_stepper(out_dir: Path | str = DEFAULT_OUT) -> Path:
+    """Compile the master's native tick (``takeover/engine/stepper.c``, see
+    ``takeover/engine/stepper.py``) under the name the master looks for."""
+    sys.path.insert(0, str(HERE.parent))
+    from takeover.engine import stepper
+    return _compile("stepper", stepper.SOURCE, stepper.digest(), out_dir, [])
 
 
 def libpython_path() -> str:

@@ -138,6 +138,8 @@ def _show(system, display) -> int:
     print(f"system {system.name}: {system.shown(system.path)}")
     print(f"step size {system.step_size:g} s, start {system.start_time:g} s, stop "
           f"{system.stop_time if system.stop_time is not None else '-'} s")
+    from ..engine import stepper
+    print(f"the master steps with {stepper.status()}")
     print("\ncomponents:")
     for c in system.components.values():
         md = c.model_description

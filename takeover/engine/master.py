@@ -17,10 +17,12 @@ Split as in libcosim:
 
 The hot loop does no dict lookups: every output of every FMU is read with one
 ``fmi2GetReal`` per FMU straight into its slice of one float64 array (``signals``); every
-FMU's inputs are gathered from it with one ``numpy.take`` into a ctypes buffer that one
-``fmi2SetReal`` passes on. The raw fmi2 functions of the loaded library are called
-directly (fmpy's friendly layer adds a Python wrapper per call), without per-call argument
-conversion, and for this project's FMUs with the GIL held (see :class:`Slave`).
+FMU's inputs are gathered from it into a ctypes buffer that one ``fmi2SetReal`` passes on.
+The raw fmi2 functions of the loaded library are called directly (fmpy's friendly layer adds
+a Python wrapper per call), without per-call argument conversion, and for this project's FMUs
+with the GIL held (see :class:`Slave`). The calls of an exchange, and those of a round of
+steps, run as one plan in C (:mod:`takeover.engine.stepper`, the native tick) where it is
+built; the Python loop, which makes the same calls, runs otherwise.
 
 Failure handling: a call that returns fmi2Discard/Error/Fatal, an exception and a non-finite
 output all stop the run with a :class:`Failure` naming the FMU, the time and the reason
@@ -40,6 +42,7 @@ from typing import Callable, Optional
 import attrs
 import numpy as np
 
+from . import stepper
 from .system import ParameterValue, System, SystemDescriptionError
 
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
@@ -154,6 +157,8 @@ class Slave:
         self.doStep = proto(c_int, ctypes.c_void_p, c_double, c_double, c_int)(address(dll.fmi2DoStep))
         self.getReal = proto(c_int)(address(dll.fmi2GetReal))
         self.setReal = proto(c_int)(address(dll.fmi2SetReal))
+        #: the three as loaded: the native tick (stepper.py) runs only while they are in place
+        self.raw_calls = (self.doStep, self.getReal, self.setReal)
         self.variables = {v.name: v for v in md.modelVariables}
         self.outputs = [v for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
         self.inputs = [v for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
@@ -244,6 +249,29 @@ class Algorithm:
 
     def __init__(self, master: "Master"):
         self.m = master
+
+    def plan(self, calls: list) -> Optional["stepper.Plan"]:
+        """``calls`` (``(stepper.OP_*, slave)``) as one native call per run of them, or None
+        where the Python loop runs instead: no library, a manipulator (it acts between the
+        calls), or a slave whose calls were wrapped (a test's fault, a profiler)."""
+        m = self.m
+        if m.manipulator is not None or stepper.runners() is None or not all(map(stepper.untouched, m.slaves)):
+            return None
+        return stepper.Plan(calls, m.signals, all(s.holds_gil for s in m.slaves))
+
+    @staticmethod
+    def plan_failure(failed: tuple, t: float, h: float) -> Failure:
+        """The Failure of the call a plan stopped at, as the Python loop words it."""
+        kind, s, status = failed
+        what = stepper.CALL_NAMES.get(kind) or f"fmi2DoStep(t = {t:.6g} s, h = {h:g} s)"
+        return s.check(status, what, t) or Failure(s.name, t, f"{what} returned status {status}")
+
+    def run_plan(self, plan: "stepper.Plan", t: float, h: float = 0.0) -> Optional[Failure]:
+        try:
+            failed = plan.run(t, h)
+        except Exception as e:  # the raw calls raise nothing; an FMU that leaves a Python error set may
+            return Failure("master", t, f"the native tick raised {type(e).__name__}: {e}")
+        return None if failed is None else self.plan_failure(failed, t, h)
 
     def push_all(self, slaves, t: float) -> Optional[Failure]:
         """``fmi2SetReal`` of the inputs of ``slaves`` from the signal vector; the first failure."""
@@ -338,10 +366,29 @@ class GaussSeidel(Algorithm):
             return raised(s, "the exchange (fmi2SetReal/fmi2GetReal)", t, e)
         return self.push_all(self.m.plain_with_inputs, t)
 
+    def native_tick(self) -> tuple[Callable, Callable]:
+        """``(exchange, step_all)``: the native plans of the exchange (in its order, then the
+        inputs set for the step) and of the steps where they can run, else the Python loop's."""
+        m = self.m
+        calls = []
+        for s in m.order:
+            if s.feedthrough and s.n_in:
+                calls.append((stepper.OP_SET, s))
+            if s.n_out:
+                calls.append((stepper.OP_GET, s))
+        calls += [(stepper.OP_SET, s) for s in m.plain_with_inputs]
+        exchange = self.plan(calls)
+        steps = self.plan([(stepper.OP_STEP, s) for s in m.slaves])
+        if exchange is None or steps is None:
+            return self.exchange, self.step_all
+        run, h = self.run_plan, m.h
+        return (lambda t: run(exchange, t)), (lambda t: run(steps, t, h))
+
     def run(self, n_steps: int, k0: int, observe, progress, stamps=None,
             pacer=None) -> tuple[int, Optional[Failure]]:
         m = self.m
-        h_ns, exchange, step_all = m.h_ns, self.exchange, self.step_all
+        h_ns = m.h_ns
+        exchange, step_all = self.native_tick()
         sig, manip = m.signals, m.manipulator
         clock = _time.perf_counter
         last = k0 + n_steps  # t_N is exchanged and recorded, not stepped
@@ -423,6 +470,13 @@ class Jacobi(Algorithm):
         m = self.m
         h_ns, step_all = m.h_ns, self.step_all
         sig, set_all, get_all = m.signals, self._set_all, self._get_all
+        plans = [self.plan([(stepper.OP_SET, s) for s in m.with_inputs]),
+                 self.plan([(stepper.OP_STEP, s) for s in m.slaves]),
+                 self.plan([(stepper.OP_GET, s) for s in m.slaves if s.n_out])]
+        if None not in plans:  # the native tick
+            run, h = self.run_plan, m.h
+            set_all, step_all, get_all = ((lambda t, p=p, h=h_p: run(p, t, h))
+                                          for p, h_p in zip(plans, (0.0, h, 0.0)))
         manip, manipulate = m.manipulator, self._manipulate
         clock = _time.perf_counter
         if pacer is not None:

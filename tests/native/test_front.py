@@ -96,6 +96,15 @@ def test_every_native_library_of_every_fmu_needs_at_most_glibc_2_17(built_fmus, 
     assert checked == 5
 
 
+@pytest.mark.skipif(shutil.which("objdump") is None, reason="objdump (binutils) is needed")
+def test_the_masters_native_tick_needs_at_most_glibc_2_17(built_fmus):
+    from takeover.engine import stepper
+    library = stepper.NATIVE_OUT / stepper.library_name()
+    assert library.is_file(), "the build step compiles the master's native tick with the FMUs"
+    versions = _glibc_versions(library)
+    assert max(versions, default=(0,)) <= (2, 17), f"{library.name} needs GLIBC_{'.'.join(map(str, max(versions)))}"
+
+
 def test_front_is_compiled_once_and_cached(tmp_path):
     native = build_module().native  # build/native.py, as the build step imports it
     first = native.compile_front(tmp_path)
