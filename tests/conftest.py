@@ -60,6 +60,19 @@ def mock_dir(built_fmus, tmp_path_factory) -> Path:
     return folder
 
 
+@pytest.fixture(scope="module")
+def mock_runner(built_fmus, tmp_path_factory):
+    """A Runner of a 1 s mock system (``mockfmu.mock_ssd``): mock players whose faults
+    (``fail_at``, ``nan_at``, ``raise_at``) a parameter injects."""
+    from mockfmu import mock_ssd
+    from takeover.engine.run import Runner
+    folder = tmp_path_factory.mktemp("mock")
+    mock_ssd(folder, stop=1.0)
+    r = Runner(folder / "SystemStructure.ssd")
+    yield r
+    r.close()
+
+
 @pytest.fixture(scope="session")
 def runner(fmus_built):
     """One Runner for the session: the FMUs are loaded once and reset between runs."""

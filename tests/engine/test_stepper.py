@@ -8,7 +8,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mockfmu import mock_ssd
 from takeover.engine import stepper
 from takeover.engine.master import GaussSeidel, Jacobi
 
@@ -46,16 +45,6 @@ def test_native_tick_and_python_loop_agree_bit_for_bit(runner, monkeypatch, over
     assert native.record.columns == python.record.columns and native.record.n == python.record.n > 100
     np.testing.assert_array_equal(native.record.data, python.record.data)
     assert np.ptp(native.record["Vehicle.y"]) > 0.5  # a run that did something
-
-
-@pytest.fixture(scope="module")
-def mock_runner(tmp_path_factory, fmus_built):
-    from takeover.engine.run import Runner
-    folder = tmp_path_factory.mktemp("mock")
-    mock_ssd(folder, stop=1.0)
-    r = Runner(folder / "SystemStructure.ssd")
-    yield r
-    r.close()
 
 
 FAULTS = [(comp, fault, t, ordering) for comp in ("DriverPlayer", "AdasPlayer")

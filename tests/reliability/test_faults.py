@@ -31,16 +31,6 @@ H = 0.01
 
 
 @pytest.fixture(scope="module")
-def mock_runner(tmp_path_factory, fmus):
-    from takeover.engine.run import Runner
-    folder = tmp_path_factory.mktemp("mock")
-    mock_ssd(folder, stop=1.0)
-    r = Runner(folder / "SystemStructure.ssd")
-    yield r
-    r.close()
-
-
-@pytest.fixture(scope="module")
 def runner(fmus):
     from takeover.engine.run import Runner
     r = Runner()
