@@ -23,7 +23,7 @@ import numpy as np
 
 from .errors import GameSolverError
 from .game import Continuation, Game
-from .riccati import full_authority_sizes, solve_scheduled_batch, vectorised_schedule
+from .riccati import full_authority, solve_scheduled_batch, vectorised_schedule
 
 __all__ = ["GainMap", "ScheduleGainMap", "MAP_TOL", "BUILD_RTOL"]
 
@@ -56,14 +56,15 @@ def _cheb_eval(c: np.ndarray, x) -> np.ndarray:
     return np.cos(np.multiply.outer(np.arccos(x), k)) @ c
 
 
-def _level_points(m: int, n_check: int):
+def _level_points(m: int, n_check: int, count: Optional[int] = None):
     """Masks over the ``3 m`` first-kind grid: the ``m`` nodes of level ``m`` (every third
     point, ``j = 1 mod 3``) and the fresh points it is checked at (module docstring of
-    :class:`_Piecewise`): ``max(n_check, m // 2)`` of the others, spread, both end ones included."""
+    :class:`_Piecewise`): ``max(n_check, m // 2)`` of the others (``count`` if given), spread,
+    both end ones included."""
     j = np.arange(3 * m)
     nodes = j % 3 == 1
     others = np.flatnonzero(~nodes)
-    n = min(len(others), max(n_check, m // 2))
+    n = min(len(others), max(n_check, m // 2) if count is None else count)
     check = np.zeros(3 * m, bool)
     check[others[np.unique(np.round(np.linspace(0, len(others) - 1, n)).astype(int))]] = True
     return nodes, check
@@ -88,11 +89,14 @@ class _Piecewise:
     ``err(3m) ~ err(m) (err(m) / err(m/3))^3``, or ``err(m0) < 1e-3`` at the first level), else
     replaced by an ``alternatives(a, b, kind)`` kind not yet tried on it, else bisected. A piece
     that still cannot be resolved (``max_pieces`` or ``min_width`` reached) is kept as an
-    *exact* piece (no coefficients): the caller solves exactly there.
+    *exact* piece (no coefficients): the caller solves exactly there. ``last_checks``: the
+    number of fresh points at the last level (``m_max``) if not the same rule as at the others
+    (the fresh points of the last level are never nodes of a finer one: they serve the check
+    alone).
     """
 
     def __init__(self, f, lo, hi, err, tol, m0=9, m_max=81, max_pieces=64, min_width=None,
-                 breaks=(), alternatives=None, n_check=5):
+                 breaks=(), alternatives=None, n_check=5, last_checks=None):
         self._tol, self._err, self._m_max = tol, err, m_max
         min_width = (hi - lo) * 1e-6 if min_width is None else min_width
         alternatives = alternatives or (lambda a, b, kind: ())
@@ -109,7 +113,7 @@ class _Piecewise:
             requests, needs = [], []
             for p in work:
                 m = p["m"]
-                nodes, check = _level_points(m, n_check)
+                nodes, check = _level_points(m, n_check, last_checks if m == m_max else None)
                 need = (nodes | check) & ~p["known"]
                 needs.append((nodes, check, need))
                 requests.append((p["kind"], p["a"], p["b"], _cheb_points(3 * m)[need]))
@@ -444,9 +448,10 @@ class ScheduleGainMap:
     ``t >= b_last``, and smooth between the points ``b`` and ``b - T``; it is interpolated
     there piecewise (Chebyshev in t), verified against the exact scheduled solve to ``tol``
     relative to ``max(||K(t)||, floor * ||K_full||)`` per player, ``K_full`` its gain with full
-    authority (the frozen end where it has it; the floor, 1e-2, keeps the measure meaningful
-    where a gain rises from exactly zero when the transition enters the horizon, and matches
-    the tolerance the build's solves are integrated to).
+    authority (alone with its full weights, :func:`fmus.common.riccati.full_authority`; the
+    floor, 1e-2, keeps the measure meaningful where a gain rises from exactly zero when the
+    transition enters the horizon, and matches the tolerance the build's solves are integrated
+    to). The constant ends are solved with the pieces' first batch, to the build's tolerance.
     """
 
     def __init__(self, game: Game, schedule: Callable, breakpoints: Sequence[float],
@@ -465,41 +470,43 @@ class ScheduleGainMap:
         d_A = game.G_A.shape[0] * game.n
         self._d_A = d_A
 
-        sizes = full_authority_sizes(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max, game.R_A,
-                                     game.R_D, T, game.S_A_max, game.S_D_max)
+        full = full_authority(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max, game.R_A,
+                              game.R_D, T, game.S_A_max, game.S_D_max)
 
         def exact(ts):
             P_A, P_D = solve_scheduled_batch(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max,
                                               game.R_A, game.R_D, ts, T, self.alpha, bps,
                                               game.S_A_max, game.S_D_max, rtol=rtol, floor=floor / 10,  # a tenth:
-                                              sizes=sizes)  # the solves stay well inside the measure
+                                              full=full)  # the solves stay well inside the measure
             return np.hstack(((game.G_A @ P_A).reshape(len(ts), -1), (game.G_D @ P_D).reshape(len(ts), -1)))
 
         self._exact = exact
 
-        def solve_requests(requests):
-            """All pieces of a round in one batch."""
-            ts = [a + (b - a) * 0.5 * (u + 1.0) for _, a, b, u in requests]
-            values = exact(np.concatenate(ts))
-            return np.split(values, np.cumsum([len(t) for t in ts])[:-1])
-
-        # the constant ends: every member of the horizon sees one constant alpha
+        # the constant ends: every member of the horizon sees one constant alpha; without a frozen
+        # map they are solved as two more members of the first round's batch
         a_before = float(self.alpha(np.array([bps[0] - 1.0]))[0])
         a_after = float(self.alpha(np.array([bps[-1]]))[0])
         if frozen is not None:
             self.K_before, self.K_after = np.hstack(frozen(a_before)), np.hstack(frozen(a_after))
-        else:  # the two frozen-weight games, exact, in one batch
-            gA, gD = game.normalised_finite(np.array([a_before, a_after]))
-            w = np.array([[1.0 - a_before, a_before], [1.0 - a_after, a_after]])
-            self.K_before, self.K_after = (np.hstack((w[k, 0] * gA[k], w[k, 1] * gD[k])) for k in (0, 1))
-        # the knots that bound smooth stretches of K(t); a common scale per player (the floor)
+        ends = [] if frozen is not None else [np.array([bps[0] - 1.0 - T, bps[-1]])]
+
+        def solve_requests(requests):
+            """All pieces of a round in one batch (and the ends, in the first)."""
+            ts = [a + (b - a) * 0.5 * (u + 1.0) for _, a, b, u in requests]
+            values = exact(np.concatenate(ends + ts))
+            if ends:
+                (self.K_before, self.K_after), values = values[:2], values[2:]
+                ends.clear()
+            return np.split(values, np.cumsum([len(t) for t in ts])[:-1])
+
+        # the knots that bound smooth stretches of K(t); each player's size over the whole map (the
+        # floor's reference): its gain with full authority
         inner = [k for k in knots[1:-1] if k - knots[0] > 1e-12 * max(1.0, abs(k))]
-        # each player's size over the whole map (the floor's reference): its gain with full
-        # authority, which the frozen ends hold (alpha = 0 before the schedule, 1 after it)
-        sizes = [max(np.abs(self.K_before[sl]).max(), np.abs(self.K_after[sl]).max())
-                 for sl in (slice(0, d_A), slice(d_A, None))]
+        sizes = list(full.gains)
+        levels = _LEVELS["finite"]
         self._interp = _Piecewise(solve_requests, self.t_lo, self.t_hi, _normwise_error(d_A, floor, sizes), tol,
-                                  min_width=1e-6 * (self.t_hi - self.t_lo), breaks=inner, **_LEVELS["finite"])
+                                  min_width=1e-6 * (self.t_hi - self.t_lo), breaks=inner, **levels,
+                                  last_checks=levels["m_max"] // 6)  # as many as the level below
         self.max_error, self.n_solves = self._interp.max_error, self._interp.n_solves
         self.pieces = self._interp.coeffs
         self.n_exact = self._interp.n_exact
