@@ -34,7 +34,7 @@ from .dop853 import IntegrationError, dop853
 from .errors import GameSolverError
 
 __all__ = [
-    "GameSolverError", "REFERENCE_RTOL", "riccati_rhs", "feedback_gains", "solve_finite",
+    "GameSolverError", "REFERENCE_RTOL", "riccati_rhs", "solve_finite",
     "solve_finite_batch", "solve_scheduled", "solve_scheduled_batch", "vectorised_schedule",
     "solve_infinite", "are_residuals", "full_authority", "FullAuthority",
 ]
@@ -94,17 +94,6 @@ def _prepare(A, B_A, B_D, R_A, R_D):
     G_A = np.linalg.solve(R_A, B_A.T)  # R^-1 B'   (m_i, n):  K_i = G_i P_i
     G_D = np.linalg.solve(R_D, B_D.T)
     return A, B_A, B_D, G_A, G_D, B_A @ G_A, B_D @ G_D
-
-
-def feedback_gains(P_A, P_D, B_A, B_D, R_A, R_D):
-    """``K_i = R_i^-1 B_i' P_i``; shape ``(n,)`` for a single-input player, else ``(m_i, n)``."""
-    out = []
-    for P, B, R in ((P_A, B_A, R_A), (P_D, B_D, R_D)):
-        B = np.asarray(B, dtype=float)
-        Bm = B[:, None] if B.ndim == 1 else B
-        K = np.linalg.solve(np.atleast_2d(R), Bm.T) @ P
-        out.append(K[0] if B.ndim == 1 or Bm.shape[1] == 1 else K)
-    return tuple(out)
 
 
 # -------------------------------------------------------------------- right-hand side
