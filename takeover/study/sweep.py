@@ -500,8 +500,11 @@ def make_client(workers: int = 2, scheduler: Optional[str] = None):
         # returns; the client's streams open in Client()
         with warnings.catch_warnings(), dask.config.set(CLUSTER_SETTINGS):
             warnings.filterwarnings("ignore", message="Port .* is already in use")  # its HTTP routes move on
+            # Dask's own log lines are for its developers: a run or chunk that fails reaches the
+            # sweep as its exception (retried, then reported). At level 40 (ERROR) a worker still
+            # printed a traceback when the scheduler closed under its heartbeat, e.g. after Ctrl-C.
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=40)
+                                   dashboard_address=None, silence_logs=50)
             client = Client(cluster)
     finally:
         if previous is not None:
