@@ -95,7 +95,8 @@ def compile_front(out_dir: Path | str = DEFAULT_OUT) -> Path:
 def compile_stepper(out_dir: Path | str = DEFAULT_OUT) -> Path:
     """Compile the master's native tick (``takeover/engine/stepper.c``, see
     ``takeover/engine/stepper.py``) under the name the master looks for."""
-    sys.path.insert(0, str(HERE.parent))
+    if str(HERE.parent) not in sys.path:  # the repository's takeover package
+        sys.path.insert(0, str(HERE.parent))
     from takeover.engine import stepper
     return _compile("stepper", stepper.SOURCE, stepper.digest(), out_dir, [])
 

@@ -31,6 +31,7 @@ output all stop the run with a :class:`Failure` naming the FMU, the time and the
 from __future__ import annotations
 
 import ctypes
+import functools
 import math
 import shutil
 import time as _time
@@ -345,18 +346,32 @@ class GaussSeidel(Algorithm):
                 return f
         return None
 
+    @functools.cached_property
+    def exchange_calls(self) -> list:
+        """The calls of the exchange at ``t_k``, in order, as ``(stepper.OP_*, slave)``: each FMU
+        in the exchange order gets its inputs if it has feedthrough, then is read. The Python
+        loop (:meth:`exchange`) and the native plan both run this list, then set the inputs of
+        :attr:`Master.plain_with_inputs` for the step."""
+        calls = []
+        for s in self.m.order:
+            if s.feedthrough and s.n_in:
+                calls.append((stepper.OP_SET, s))
+            if s.n_out:
+                calls.append((stepper.OP_GET, s))
+        return calls
+
     def exchange(self, t: float) -> Optional[Failure]:
         sig = self.m.signals
         manip = self.m.manipulator
         s = None
         try:
-            for s in self.m.order:  # (push and pull written out: this loop runs every tick)
-                if s.feedthrough and s.n_in:
+            for kind, s in self.exchange_calls:  # (push and pull written out: this loop runs every tick)
+                if kind == stepper.OP_SET:
                     sig.take(s.in_src, out=s.in_np)
                     st = s.setReal(s.cp, s.in_vr, s.n_in_c, s.in_buf)
                     if st > 1:
                         return s.check(st, "fmi2SetReal", t)
-                if s.n_out:
+                else:
                     st = s.getReal(s.cp, s.out_vr, s.n_out_c, s.out_ptr)
                     if st > 1:
                         return s.check(st, "fmi2GetReal", t)
@@ -367,17 +382,10 @@ class GaussSeidel(Algorithm):
         return self.push_all(self.m.plain_with_inputs, t)
 
     def native_tick(self) -> tuple[Callable, Callable]:
-        """``(exchange, step_all)``: the native plans of the exchange (in its order, then the
+        """``(exchange, step_all)``: the native plans of the exchange (its calls, then the
         inputs set for the step) and of the steps where they can run, else the Python loop's."""
         m = self.m
-        calls = []
-        for s in m.order:
-            if s.feedthrough and s.n_in:
-                calls.append((stepper.OP_SET, s))
-            if s.n_out:
-                calls.append((stepper.OP_GET, s))
-        calls += [(stepper.OP_SET, s) for s in m.plain_with_inputs]
-        exchange = self.plan(calls)
+        exchange = self.plan(self.exchange_calls + [(stepper.OP_SET, s) for s in m.plain_with_inputs])
         steps = self.plan([(stepper.OP_STEP, s) for s in m.slaves])
         if exchange is None or steps is None:
             return self.exchange, self.step_all

@@ -73,18 +73,22 @@ def _load() -> tuple[Optional[tuple], str]:
     return runs, f"native ({path.name})"
 
 
-def runners() -> Optional[tuple]:
-    """The library's plan runners (GIL held, GIL released), or None (the Python loop)."""
+def _state() -> tuple[Optional[tuple], str]:
+    """:func:`_load`'s answer for the present ``TAKEOVER_STEPPER``, loaded once per value."""
     key = os.environ.get("TAKEOVER_STEPPER", "")
     if key not in _loaded:
         _loaded[key] = _load()
-    return _loaded[key][0]
+    return _loaded[key]
+
+
+def runners() -> Optional[tuple]:
+    """The library's plan runners (GIL held, GIL released), or None (the Python loop)."""
+    return _state()[0]
 
 
 def status() -> str:
     """How the master steps: ``native (stepper-....so)`` or ``the Python loop (why)``."""
-    runners()
-    return _loaded[os.environ.get("TAKEOVER_STEPPER", "")][1]
+    return _state()[1]
 
 
 def untouched(slave) -> bool:
