@@ -210,14 +210,13 @@ def solve_finite(A, B_A, B_D, Q_A, Q_D, R_A, R_D, T, S_A=None, S_D=None, *,
     return P_A[0], P_D[0]
 
 
-def _batch_weights(Q, n, name, N=None):
+def _batch_weights(Q, n, name):
+    """A batch of weights (N, n, n) from a scalar (every entry), a diagonal (n,), an (n, n)
+    matrix (a batch of one each) or an (N, n, n) batch; None is zero."""
     Q = np.asarray(0.0 if Q is None else Q, dtype=float)
     if Q.ndim == 0:
         Q = np.zeros((n, n)) + Q
-    if Q.ndim == 1 or (Q.ndim == 2 and Q.shape == (N, n) and N is not None and N != n):
-        Q = Q[None] if Q.ndim == 1 else Q
-        Q = np.einsum("ij,jk->ijk", Q, np.eye(n))
-    if Q.ndim == 2:
+    if Q.ndim in (1, 2):
         Q = _mat_Q(Q, n, name)[None]
     if Q.shape[-2:] != (n, n) or not np.all(np.isfinite(Q)):
         raise ValueError(f"{name} must be finite with shape (n,), (n, n) or (N, n, n), got {Q.shape}")
@@ -315,13 +314,12 @@ def solve_scheduled(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, t, T, schedule, bre
     integration restarts at each, so jumps are exact). Returns ``(P_A, P_D)`` at time ``t``.
     """
     P_A, P_D = solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, np.array([float(t)]),
-                                      T, vectorised_schedule(schedule), breakpoints, S_A_max, S_D_max, rtol=rtol,
-                                      normalised=False)
+                                      T, vectorised_schedule(schedule), breakpoints, S_A_max, S_D_max, rtol=rtol)
     return P_A[0], P_D[0]
 
 
 def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha, breakpoints,
-                           S_A_max=None, S_D_max=None, *, rtol=REFERENCE_RTOL, normalised=False, floor=0.0,
+                           S_A_max=None, S_D_max=None, *, rtol=REFERENCE_RTOL, floor=0.0,
                            full=None):
     """Many horizon starts ``ts`` at once. Each member's segments between the schedule's
     breakpoints inside its horizon are mapped onto common unit segments (a per-member time
