@@ -9,7 +9,7 @@ with the independent reference instead). Results: ``.mutation/<name>.sqlite`` an
 ``.mutation/<name>.txt`` (the surviving mutants with their diffs), and the score on stdout.
 
     .venv/bin/python build/mutation.py                 # the cores (vehicle, data, transition, track)
-    .venv/bin/python build/mutation.py --riccati       # fmus/common/riccati.py (slower tests)
+    .venv/bin/python build/mutation.py --riccati       # fmus/common/riccati.py (RICCATI_TESTS)
     .venv/bin/python build/mutation.py --report-only   # the reports of finished sessions
     .venv/bin/python build/mutation.py --resume        # go on with the pending mutants
     .venv/bin/python build/mutation.py --rerun-survivors  # new tests/ into the copy, survivors again
@@ -55,9 +55,15 @@ EXCLUDED_OPERATORS = [
     r"core/ReplaceComparisonOperator_(Is|IsNot)_",
     r"core/ReplaceUnaryOperator_USub_(Invert|Not)$",
 ]
+#: riccati.py's session: its function-by-function tests first (4 s, most mutants end there),
+#: then the solvers against the independent references, without the PyDiffGame comparison over
+#: random weights (2.4 s; the same games are checked against solve_ivp and the AREs' residual)
+RICCATI_TESTS = ["tests/fmus/test_riccati_core.py", "tests/fmus/test_riccati.py",
+                 "--deselect", "tests/fmus/test_riccati.py::test_coupled_random_weights_match_pydiffgame"
+                 ] + FAST_TESTS[4:]
 SESSIONS = {
     "cores": (CORES, FAST_TESTS),
-    "riccati": (["fmus/common/riccati.py"], ["tests/fmus/test_riccati.py"] + FAST_TESTS[4:]),
+    "riccati": (["fmus/common/riccati.py"], RICCATI_TESTS),
 }
 
 
