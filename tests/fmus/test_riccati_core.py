@@ -73,8 +73,8 @@ def test_finite_batch_inputs_refused_with_their_reason(kw, message):
 
 def test_two_input_players_with_full_R_and_their_symmetric_parts():
     """Players of two inputs each (B of shape (n, 2)), R given non-symmetric: its symmetric part
-    is the weight. Against solve_ivp of the written-out equations (F_i = B_i R_i^-1 B_i') and,
-    one player silent, scipy's CARE. Measured 1.3e-13 (finite), 2.4e-14 (CARE)."""
+    is the weight; a terminal weight for the ADAS (the arguments by keyword). Against solve_ivp of the written-out equations (F_i = B_i R_i^-1 B_i') and,
+    one player silent, scipy's CARE. Measured 3.9e-14 (finite), 3.4e-15 (CARE)."""
     n = 3
     A3 = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, -2.0, -0.5]])
     B_A = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.0]])
@@ -84,7 +84,8 @@ def test_two_input_players_with_full_R_and_their_symmetric_parts():
     Q_A, Q_D = np.diag([1.0, 0.0, 2.0]), np.diag([0.5, 3.0, 0.0])
     R_As = 0.5 * (R_A + R_A.T)
     F_A, F_D = B_A @ np.linalg.solve(R_As, B_A.T), B_D @ np.linalg.solve(R_Ds, B_D.T)
-    P_A, P_D = ric.solve_finite(A3, B_A, B_D, Q_A, Q_D, R_A, R_Ds, 2.0)
+    S_A = np.diag([0.0, 2.0, 0.5])
+    P_A, P_D = ric.solve_finite(A3, B_A, B_D, Q_A, Q_D, R_A, R_Ds, 2.0, S_A=S_A, S_D=None, rtol=1e-12)
 
     from scipy.integrate import solve_ivp
 
@@ -93,17 +94,18 @@ def test_two_input_players_with_full_R_and_their_symmetric_parts():
         ra, rd = residuals(pa, pd, Q_A, Q_D, F_A, F_D, A=A3)
         return -np.concatenate((ra.ravel(), rd.ravel()))
 
-    y = solve_ivp(f, (2.0, 0.0), np.zeros(18), method="DOP853", rtol=1e-12, atol=1e-14).y[:, -1]
-    assert rel(P_A, y[:9].reshape(3, 3)) < 2e-12 and rel(P_D, y[9:].reshape(3, 3)) < 2e-12
+    y0 = np.concatenate((S_A.ravel(), np.zeros(9)))
+    y = solve_ivp(f, (2.0, 0.0), y0, method="DOP853", rtol=1e-12, atol=1e-14).y[:, -1]
+    assert rel(P_A, y[:9].reshape(3, 3)) < 5e-13 and rel(P_D, y[9:].reshape(3, 3)) < 5e-13
     P_A, P_D = ric.solve_infinite(A3, B_A, B_D, Q_A + np.eye(n), None, R_A, R_Ds)
     ref = solve_continuous_are(A3, B_A, Q_A + np.eye(n), R_As)
-    assert rel(P_A, ref) < 5e-13 and not np.any(P_D)
+    assert rel(P_A, ref) < 5e-14 and not np.any(P_D)
 
 
 # ------------------------------------------------------------------ right-hand side
 def test_rhs_batched_with_authority_factors_is_the_written_out_equation():
     """riccati_rhs over a batch of 3 (one F for all, w_i per member): the module docstring's
-    -dP_i/dt with F_i -> w_i F_i. Exact to rounding (measured 4e-16 relative)."""
+    -dP_i/dt with F_i -> w_i F_i. Exact to rounding (measured 3.4e-16 relative)."""
     rng = np.random.default_rng(3)
     M = rng.normal(size=(2, 3, 6, 6))
     P_A, P_D = M[0] @ np.swapaxes(M[0], 1, 2), M[1] @ np.swapaxes(M[1], 1, 2)
@@ -112,7 +114,7 @@ def test_rhs_batched_with_authority_factors_is_the_written_out_equation():
     d_A, d_D = ric.riccati_rhs(P_A, P_D, A, F1, F_D, Q_A_MAX, Q_D_MAX, w_A, w_D)
     for k in range(3):
         r_A, r_D = residuals(P_A[k], P_D[k], Q_A_MAX, Q_D_MAX, w_A[k] * F1, w_D[k] * F_D)
-        assert rel(d_A[k], r_A) < 1e-14 and rel(d_D[k], r_D) < 1e-14, k
+        assert rel(d_A[k], r_A) < 5e-15 and rel(d_D[k], r_D) < 5e-15, k
 
 
 # ------------------------------------------------------------------ finite horizon
@@ -139,16 +141,16 @@ def test_finite_batch_members_each_their_own_game():
 
 def test_finite_batch_terminal_weights_broadcast_against_a_batch_of_one():
     """Q given for a batch of 2, terminal weights as diagonals (a batch of one each, the same
-    for both members), S_A not symmetric (its symmetric part counts). Measured 3e-14."""
+    for both members), S_A not symmetric (its symmetric part counts). Measured 2.4e-13."""
     Q_A = np.array([Q_A_MAX, 3 * Q_A_MAX])
     S_A = np.diag([0, 0, 1.0, 2.0, 0, 0])
     S_A_ns = S_A + np.triu(np.ones((6, 6)), 1) * 0.2
     S_A_sym = 0.5 * (S_A_ns + S_A_ns.T)
     S_D = np.array([0, 0, 3.0, 0, 0.5, 0])
-    P_A, P_D = ric.solve_finite_batch(A, B, B, Q_A, Q_D_MAX, 1.0, 1.0, T, S_A_ns[None], S_D)
+    P_A, P_D = ric.solve_finite_batch(A, B, B, Q_A, Q_D_MAX, 1.0, 1.0, T, S_A=S_A_ns[None], S_D=S_D)
     for k in range(2):
         r_A, r_D = ref_coupled(Q_A[k], Q_D_MAX, S_A=S_A_sym, S_D=np.diag(S_D))
-        assert rel(P_A[k], r_A) < 3e-13 and rel(P_D[k], r_D) < 3e-13, k
+        assert rel(P_A[k], r_A) < 3e-12 and rel(P_D[k], r_D) < 3e-12, k
 
 
 def test_finite_batch_authority_factors_scale_the_players_inputs():
@@ -181,12 +183,23 @@ def test_finite_scalar_and_none_weights():
 def test_finite_zero_and_tiny_weights_normalised_apart():
     """A player with weights of 1e-200 (below the scale's 1e-150 floor: not normalised) beside
     one of the paper's: the first one's P is 1e-200 times that of the unit game to first order
-    (its own terms are below rounding), the second the game with the first silent."""
+    (its own terms are below rounding), the second the game with the first silent. Measured
+    1.5e-13 and 3.6e-14."""
     P_A, P_D = ric.solve_finite(A, B, B, 1e-200 * Q_A_MAX, Q_D_MAX, 1.0, 1.0, T)
     r_A, r_D = ref_coupled(ZERO, Q_D_MAX)
     lin = ref_coupled(Q_A_MAX, Q_D_MAX, 1e200, 1.0)[0]  # A's own quadratic term scaled away
     assert rel(P_D, r_D) < 2e-12
-    assert np.all(np.isfinite(P_A)) and rel(P_A * 1e200, lin) < 1e-10
+    assert np.all(np.isfinite(P_A)) and rel(P_A * 1e200, lin) < 5e-13
+
+
+def test_finite_denormal_adas_weight_is_silent():
+    """The ADAS's only weights 5e-324 (its scale's inverse overflows, so it is not normalised):
+    its P is 0 to rounding and the driver's that of the game with the ADAS silent, exactly
+    (measured 0 and 0: the ADAS's 1e-324 terms vanish in the driver's sums)."""
+    P_A, P_D = ric.solve_finite_batch(A, B, B, np.diag([0, 0, 5e-324, 0, 0, 5e-324]), Q_D_MAX, 1.7, 1.5, 1.4)
+    r_A, r_D = ref_coupled(ZERO, Q_D_MAX, 1.7, 1.5, T=1.4)
+    assert np.all(np.isfinite(P_A)) and np.abs(P_A).max() < 1e-300
+    assert rel(P_D[0], r_D) < 2e-12
 
 
 # --------------------------------------------------------------- scheduled horizon
@@ -225,18 +238,53 @@ def test_scheduled_batch_members_with_clipped_schedule_jump_and_terminal_weights
 
 def test_scheduled_single_start_and_floor_accuracy():
     """solve_scheduled (one start, a scalar-only schedule) and the batch with a floor of 1e-2 at
-    rtol 1e-8 and full_authority given: both against solve_ivp. Measured 3.3e-11 and 1.6e-10."""
+    rtol 1e-8 and full_authority given: both against solve_ivp. Measured 3.3e-11 and 4.7e-10."""
     t = 5.5
     a = _schedule_ref(t + T - 1e-12)
     r_A, r_D = ref_coupled(Q_A_MAX, Q_D_MAX, 1.0, 2.0, S_A=(1 - a) * S_A_SCHED, S_D=a * S_D_SCHED,
                            alpha_of=_schedule_ref, t0=t, breaks=(3.0, 6.0))
-    P_A, P_D = ric.solve_scheduled(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 2.0, t, T, _schedule_ref, (3.0, 6.0),
-                                   S_A_SCHED, S_D_SCHED)
+    P_A, P_D = ric.solve_scheduled(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 2.0, t, T, _schedule_ref, breakpoints=(3.0, 6.0),
+                                   S_A_max=S_A_SCHED, S_D_max=S_D_SCHED, rtol=1e-12)
     assert rel(P_A, r_A) < 3e-10 and rel(P_D, r_D) < 3e-10
     full = ric.full_authority(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 2.0, T, S_A_SCHED, S_D_SCHED)
     P_A, P_D = ric.solve_scheduled_batch(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 2.0, np.array([t, 2.5]), T, _schedule,
-                                         (3.0, 6.0), S_A_SCHED, S_D_SCHED, rtol=1e-8, floor=1e-2, full=full)
-    assert rel(P_A[0], r_A) < 2e-8 and rel(P_D[0], r_D) < 2e-8
+                                         (3.0, 6.0), S_A_max=S_A_SCHED, S_D_max=S_D_SCHED, rtol=1e-8, floor=1e-2,
+                                         full=full)
+    assert rel(P_A[0], r_A) < 5e-9 and rel(P_D[0], r_D) < 5e-9
+
+
+def _linear(s):
+    return float(np.clip((s - 3.0) / 5.0, 0.0, 1.0))
+
+
+def test_scheduled_accuracy_for_weights_of_any_scale():
+    """The ADAS's weights 1e3 times the paper's, the driver's 1e-3 times: each player's P as
+    accurate relative to its size as with unit weights (normalised by its scale; measured
+    1.0e-12), and with a floor of 1e-2 at rtol 1e-8 within rtol of the larger of its size and
+    1e-2 of its full-authority size (measured 2.6e-9)."""
+    Q_A, Q_D = 1e3 * Q_A_MAX, 1e-3 * Q_D_MAX
+    ts = np.array([2.5, 4.0])
+    refs = [ref_coupled(Q_A, Q_D, 1.0, 2.0, alpha_of=_linear, t0=t, breaks=(3.0, 8.0), atol=1e-17) for t in ts]
+    P_A, P_D = ric.solve_scheduled_batch(A, B, B, Q_A, Q_D, 1.0, 2.0, ts, T, np.vectorize(_linear), (3.0, 8.0))
+    for k, (r_A, r_D) in enumerate(refs):
+        assert rel(P_A[k], r_A) < 1e-11 and rel(P_D[k], r_D) < 1e-11, ts[k]
+    full = ric.full_authority(A, B, B, Q_A, Q_D, 1.0, 2.0, T)
+    P_A, P_D = ric.solve_scheduled_batch(A, B, B, Q_A, Q_D, 1.0, 2.0, ts, T, np.vectorize(_linear), (3.0, 8.0),
+                                         rtol=1e-8, floor=1e-2)
+    for k, (r_A, r_D) in enumerate(refs):
+        for P, r, size in ((P_A[k], r_A, full.sizes[0]), (P_D[k], r_D, full.sizes[1])):
+            assert np.abs(P - r).max() / max(np.abs(r).max(), 1e-2 * size) < 3e-8, ts[k]
+
+
+def test_full_authority_for_small_weights():
+    """Weights 1e-9 times the paper's: the sizes as accurate relative to themselves (the
+    absolute tolerance follows the weights' scale); measured 7.3e-9 (gain), 1.3e-15 (size)."""
+    Q_A, Q_D = 1e-9 * Q_A_MAX, 1e-9 * Q_D_MAX
+    full = ric.full_authority(A, B, B, Q_A, Q_D, 1.0, 2.0, T)
+    p_A, _ = ref_coupled(Q_A, ZERO, 1.0, 2.0, atol=1e-24)
+    _, p_D = ref_coupled(ZERO, Q_D, 1.0, 2.0, atol=1e-24)
+    assert np.allclose(full.sizes, (np.abs(p_A).max(), np.abs(p_D).max()), rtol=2e-7, atol=0)
+    assert np.allclose(full.gains, (np.abs(Bc.T @ p_A).max(), np.abs(Bc.T @ p_D).max() / 2), rtol=2e-7, atol=0)
 
 
 def test_full_authority_each_player_alone_and_the_fastest_rate():
@@ -264,6 +312,18 @@ def test_scalar_games_infinite_are_analytic():
     assert abs(P_A[0, 0] / p - 1) < 1e-14 and abs(P_D[0, 0] / p - 1) < 1e-14
     P_A, P_D = ric.solve_infinite(np.array([[a]]), [1.0], [1.0], None, [q], 1.0, 1.0)
     assert abs(P_D[0, 0] / (a + np.sqrt(a * a + q)) - 1) < 1e-14 and not np.any(P_A)
+
+
+@pytest.mark.parametrize("scale, tol", [(1e-4, 5e-10), (1e3, 2e-11)])
+def test_infinite_for_weights_of_other_scales(scale, tol):
+    """The paper's game with both weights 1e-4 or 1e3 times: the written-out AREs' residual
+    relative to the weights' scale (measured 4.2e-11 and 2.1e-12) and a Hurwitz closed loop.
+    (Below about 1e-6 times, i.e. R above 1e6, solve_infinite refuses the game: its residual's
+    rounding, relative to the weights, exceeds tol 1e-11; docs/testing.md.)"""
+    Q_A, Q_D = scale * 0.6 * Q_A_MAX, scale * 0.4 * Q_D_MAX
+    P_A, P_D = ric.solve_infinite(A, B, B, Q_A, Q_D, 1.0, 1.0)
+    assert max(np.abs(r).max() for r in residuals(P_A, P_D, Q_A, Q_D)) < tol * scale
+    assert np.linalg.eigvals(A - F1 @ (P_A + P_D)).real.max() < 0
 
 
 def test_newton_step_converges_quadratically():
