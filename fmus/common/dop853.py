@@ -202,7 +202,9 @@ def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol, max_ste
         with np.errstate(invalid="ignore", divide="ignore"):
             ratio = np.where(denom > 0, e5 / denom, 0.0).reshape(lead, n, -1)
             err = h * np.nanmax(ratio, axis=(0, 2))
-        if not np.all(np.isfinite(err)):
+        # a non-finite entry's ratio is 0 above (NaN > 0 is false): its step would be accepted
+        # whenever the other entries are finite, so the solution is checked as well
+        if not (np.all(np.isfinite(err)) and np.all(np.isfinite(y_new))):
             raise IntegrationError("diverged (non-finite values): "
                                   "the solution escapes to infinity within the horizon?")
         accepted = err <= 1.0

@@ -46,6 +46,7 @@ def scalar_game(a, q, f, tau):
     (dict(Q_D=np.ones((7, 7))), r"Q_D must have 6 diagonal entries or shape \(6, 6\), got \(7, 7\)"),
     (dict(Q_D=np.ones((5, 6))), r"Q_D must have 6 diagonal entries or shape \(6, 6\), got \(5, 6\)"),
     (dict(Q_A=np.diag([0, 0, 0, np.nan, 0, 0])), r"Q_A must be finite$"),
+    (dict(Q_D=2.0), r"Q_D must have 6 diagonal entries or shape \(6, 6\), got \(\)"),
     (dict(A=np.ones((6, 5))), r"A must be square, got shape \(6, 5\)"),
     (dict(A=np.ones((5, 6))), r"A must be square, got shape \(5, 6\)"),
 ])
@@ -163,6 +164,24 @@ def test_finite_batch_authority_factors_scale_the_players_inputs():
         assert rel(P_A[k], r_A) < 2e-13 and rel(P_D[k], r_D) < 2e-13, k
 
 
+@pytest.mark.parametrize("q_A, q_D, w_A, w_D", [(0.1, 0.01, [0.5, 1.0], [2.0, 1.0]), (0.2, 0.05, 2.0, 2.0)])
+def test_finite_batch_authority_factors_below_one_and_equal(q_A, q_D, w_A, w_D):
+    """Weights of scale 0.5 and 0.2 (or both 1) with w_i of 0.5-2: the factors times the scales
+    are all below 1 (or all 2). Against solve_ivp with R_i / w_i; measured 2e-14."""
+    P_A, P_D = ric.solve_finite_batch(A, B, B, q_A * Q_A_MAX, q_D * Q_D_MAX, 1.0, 1.0, T, w_A=w_A, w_D=w_D)
+    for k, (wa, wd) in enumerate(zip(np.broadcast_to(w_A, 2 if np.ndim(w_A) else 1), np.broadcast_to(w_D, 2 if np.ndim(w_D) else 1))):
+        r_A, r_D = ref_coupled(q_A * Q_A_MAX, q_D * Q_D_MAX, 1 / wa, 1 / wd)
+        assert rel(P_A[k], r_A) < 2e-13 and rel(P_D[k], r_D) < 2e-13, k
+
+
+def test_finite_escape_is_a_solver_error():
+    """A negative weight (q = -10, a = 1: dp/dtau = -10 + 2 p - p^2 = -9 - (p - 1)^2, so
+    p = 1 + 3 tan(-atan(1/3) - 3 tau) reaches -inf at tau = (pi/2 - atan(1/3)) / 3 = 0.42 s),
+    the driver silent: over 5 s the integration diverges and says so (it returned NaN before)."""
+    with pytest.raises(GameSolverError, match="the coupled Riccati integration"):
+        ric.solve_finite(np.array([[1.0]]), [1.0], [1.0], [-10.0], None, 1.0, 1.0, 5.0)
+
+
 @pytest.mark.parametrize("scale", [1e-9, 1e9])
 def test_finite_relative_accuracy_for_any_weight_scale(scale):
     """A player's weights 1e-9 or 1e9 times the paper's: its P is as accurate relative to its
@@ -177,6 +196,7 @@ def test_finite_scalar_and_none_weights():
     short horizon of 0.5 s. Measured 1.3e-13; the silent player's P exactly 0."""
     P_A, P_D = ric.solve_finite_batch(A, B, B, 2.0, None, 1.0, 1.0, 0.5)
     r_A, _ = ref_coupled(2 * np.ones((6, 6)), ZERO, T=0.5)
+    assert P_A.shape == P_D.shape == (1, 6, 6)
     assert rel(P_A[0], r_A) < 2e-12 and not np.any(P_D)
 
 
