@@ -47,6 +47,7 @@ def scalar_game(a, q, f, tau):
     (dict(Q_D=np.ones((5, 6))), r"Q_D must have 6 diagonal entries or shape \(6, 6\), got \(5, 6\)"),
     (dict(Q_A=np.diag([0, 0, 0, np.nan, 0, 0])), r"Q_A must be finite$"),
     (dict(Q_D=2.0), r"Q_D must have 6 diagonal entries or shape \(6, 6\), got \(\)"),
+    (dict(B_A=np.ones((6, 2)), R_A=1.0), r"R must be 2x2, got shape \(1, 1\)"),
     (dict(A=np.ones((6, 5))), r"A must be square, got shape \(6, 5\)"),
     (dict(A=np.ones((5, 6))), r"A must be square, got shape \(5, 6\)"),
 ])
@@ -235,12 +236,13 @@ def _schedule_ref(s):
 
 
 S_A_SCHED, S_D_SCHED = np.diag([0, 0, 1.0, 2.0, 0, 0]), np.diag([0, 0, 3.0, 0, 0.5, 0])
-TS = np.array([1.0, 2.5, 4.0, 5.5, 7.0])
+TS = np.array([1.0, 2.5, 4.0, 4.5, 5.5, 7.0])  # 4.5: the jump at 6 is the horizon's end
 
 
 def test_scheduled_batch_members_with_clipped_schedule_jump_and_terminal_weights():
-    """Five horizon starts (before, across and after the breakpoints 3 and 6, one across the
-    jump at 6), terminal weights scaled by alpha at the horizon's end; R_D = 2. Against
+    """Six horizon starts (before, across and after the breakpoints 3 and 6, one across the
+    jump at 6, one ending on it: alpha at its end is the value before the jump, 1), terminal
+    weights scaled by alpha at the horizon's end; R_D = 2. Against
     solve_ivp of the written-out scheduled equations. Measured at most 3.3e-11 (next to the
     jump), elsewhere 1e-13."""
     P_A, P_D = ric.solve_scheduled_batch(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 2.0, TS, T, _schedule, (6.0, 3.0, 3.0),
@@ -374,6 +376,19 @@ def test_infinite_from_a_given_start_and_from_a_bad_one():
         assert max(np.abs(r).max() for r in residuals(P_A, P_D, Q_A, Q_D)) < 1e-11
         assert np.linalg.eigvals(A - F1 @ (P_A + P_D)).real.max() < -1e-3
         assert rel(P_A, ref[0]) < 1e-13 and rel(P_D, ref[1]) < 1e-13
+
+
+def test_infinite_falls_back_on_a_long_horizon():
+    """The ADAS weights only x2, which only the driver moves (A = diag(-1, 0.5), B_A = e1,
+    B_D = e2): the ADAS's single-player ARE has no solution, so the Gauss-Seidel start fails and
+    the long finite horizon is the start. Analytic: the driver's p_D = 1/2 + sqrt(5/4) (its
+    scalar ARE p_D - p_D^2 + 1 = 0), the ADAS's p_A = 1 / (2 p_D - 1) (p_A - 2 p_A p_D + 1 = 0),
+    both on x2 only; measured 1e-16."""
+    A2 = np.diag([-1.0, 0.5])
+    P_A, P_D = ric.solve_infinite(A2, [1.0, 0.0], [0.0, 1.0], [0.0, 1.0], [0.0, 1.0], 1.0, 1.0)
+    p_D = 0.5 + np.sqrt(1.25)
+    assert np.allclose(P_D, np.diag([0.0, p_D]), rtol=0, atol=1e-14)
+    assert np.allclose(P_A, np.diag([0.0, 1 / (2 * p_D - 1)]), rtol=0, atol=1e-14)
 
 
 def test_infinite_with_nobody_acting():
