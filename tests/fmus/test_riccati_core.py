@@ -365,6 +365,17 @@ def test_newton_step_converges_quadratically():
     assert np.allclose(P_A1, P_A1.T, rtol=0, atol=0) and np.allclose(P_D1, P_D1.T, rtol=0, atol=0)
 
 
+def test_newton_from_a_singular_jacobian_takes_least_squares_steps():
+    """From P = 0 the Jacobian is singular (A's two integrators: A' (x) I + I (x) A' has zero
+    eigenvalues); the step is the least-squares one and the iteration still ends on a solution
+    of both written-out AREs (not the stabilising one: accept() is what refuses such an end).
+    Residual measured 2.3e-13 (weights of scale 3)."""
+    Q_A, Q_D = 0.6 * Q_A_MAX, 0.4 * Q_D_MAX
+    res, P_A, P_D = ric._newton_are(A, F1, F1, Q_A, Q_D, ZERO, ZERO)
+    r = max(np.abs(x).max() for x in residuals(P_A, P_D, Q_A, Q_D))
+    assert r < 3e-12 and abs(res - r) <= 1e-12
+
+
 def test_infinite_from_a_given_start_and_from_a_bad_one():
     """initial = the solution 1 % off: Newton from there; initial = -10 times it (not
     stabilising): refused, then the Gauss-Seidel start. Both the stabilising solution: the
