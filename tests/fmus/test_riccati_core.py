@@ -244,18 +244,19 @@ def test_scheduled_batch_members_with_clipped_schedule_jump_and_terminal_weights
     jump at 6, one ending on it: alpha at its end is the value before the jump, 1), terminal
     weights scaled by alpha at the horizon's end; R_D = 2. Against
     solve_ivp of the written-out scheduled equations. Measured at most 3.3e-11 (next to the
-    jump), elsewhere 1e-13."""
+    jump), elsewhere at most 1.9e-12."""
     P_A, P_D = ric.solve_scheduled_batch(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 2.0, TS, T, _schedule, (6.0, 3.0, 3.0),
                                          S_A_SCHED, S_D_SCHED)
     for k, t in enumerate(TS):
         a = _schedule_ref(t + T - 1e-12)
         r_A, r_D = ref_coupled(Q_A_MAX, Q_D_MAX, 1.0, 2.0, S_A=(1 - a) * S_A_SCHED, S_D=a * S_D_SCHED,
                                alpha_of=_schedule_ref, t0=t, breaks=(3.0, 6.0))
-        assert rel(P_A[k], r_A) < 3e-10, t
+        tol = 3e-10 if t == 5.5 else 2e-11  # next to the jump; elsewhere measured <= 1.9e-12
+        assert rel(P_A[k], r_A) < tol, t
         if t + T <= 3.0:  # alpha 0 over the whole horizon: the driver silent, exactly
             assert not np.any(P_D[k]), t
         else:
-            assert rel(P_D[k], r_D) < 3e-10, t
+            assert rel(P_D[k], r_D) < tol, t
 
 
 def test_scheduled_single_start_and_floor_accuracy():
@@ -307,6 +308,18 @@ def test_full_authority_for_small_weights():
     _, p_D = ref_coupled(ZERO, Q_D, 1.0, 2.0, atol=1e-24)
     assert np.allclose(full.sizes, (np.abs(p_A).max(), np.abs(p_D).max()), rtol=2e-7, atol=0)
     assert np.allclose(full.gains, (np.abs(Bc.T @ p_A).max(), np.abs(Bc.T @ p_D).max() / 2), rtol=2e-7, atol=0)
+
+
+@pytest.mark.parametrize("silent", ["A", "D"])
+def test_scheduled_with_a_silent_player(silent):
+    """One player's weights all zero: its P is exactly 0 and the other's that of the
+    scheduled game alone (solve_ivp); measured 8.3e-14."""
+    Q_A, Q_D = (None, Q_D_MAX) if silent == "A" else (Q_A_MAX, None)
+    P_A, P_D = ric.solve_scheduled(A, B, B, Q_A, Q_D, 1.0, 2.0, 4.0, T, _linear, (3.0, 8.0))
+    r_A, r_D = ref_coupled(ZERO if Q_A is None else Q_A, ZERO if Q_D is None else Q_D, 1.0, 2.0,
+                           alpha_of=_linear, t0=4.0, breaks=(3.0, 8.0))
+    P_silent, P_other, r_other = (P_A, P_D, r_D) if silent == "A" else (P_D, P_A, r_A)
+    assert not np.any(P_silent) and rel(P_other, r_other) < 1e-12
 
 
 def test_full_authority_each_player_alone_and_the_fastest_rate():
@@ -400,6 +413,14 @@ def test_infinite_falls_back_on_a_long_horizon():
     p_D = 0.5 + np.sqrt(1.25)
     assert np.allclose(P_D, np.diag([0.0, p_D]), rtol=0, atol=1e-14)
     assert np.allclose(P_A, np.diag([0.0, 1 / (2 * p_D - 1)]), rtol=0, atol=1e-14)
+
+
+def test_infinite_names_a_diverging_long_horizon():
+    """A negative weight (the scalar game of test_finite_escape_is_a_solver_error): no
+    single-player ARE start, and the long finite horizon escapes to infinity; the error says so
+    among its reasons."""
+    with pytest.raises(GameSolverError, match=r"no stabilising .* \(the coupled Riccati integration (failed|diverged)"):
+        ric.solve_infinite(np.array([[1.0]]), [1.0], [1.0], [-10.0], None, 1.0, 1.0)
 
 
 def test_infinite_with_nobody_acting():
