@@ -527,10 +527,7 @@ def _solve_infinite(A, B_A, B_D, G_A, G_D, F_A, F_D, Q_A, Q_D, R_A, R_D, initial
                 reasons.append(str(e))
                 candidates = []
         for P_A, P_D in candidates:
-            best = _newton_are(A, F_A, F_D, Q_A, Q_D, _sym(P_A), _sym(P_D))
-            if best is None:
-                continue
-            rel, re_max, P_A, P_D = accept(best)
+            rel, re_max, P_A, P_D = accept(_newton_are(A, F_A, F_D, Q_A, Q_D, _sym(P_A), _sym(P_D)))
             if rel < tol and re_max < 0:
                 return P_A, P_D
             reasons.append(f"relative residual {rel:.2g}, closed-loop max real eigenvalue {re_max:.3g}")
