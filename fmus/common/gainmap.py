@@ -25,13 +25,19 @@ from .errors import GameSolverError
 from .game import Continuation, Game
 from .riccati import full_authority, solve_scheduled_batch, vectorised_schedule
 
-__all__ = ["GainMap", "ScheduleGainMap", "MAP_TOL", "BUILD_RTOL"]
+__all__ = ["GainMap", "ScheduleGainMap", "MAP_TOL", "BUILD_RTOL", "SCHEDULE_RTOL"]
 
 #: the maps' verified interpolation tolerance (relative, per player)
 MAP_TOL = 1e-8
 #: the DOP853 tolerance of the solves a map is built and verified on (the reference for
 #: exact gains stays :data:`fmus.common.riccati.REFERENCE_RTOL`, 1e-12)
 BUILD_RTOL = 1e-10
+#: the same for the scheduled map's solves, whose steps over a transition are held to the
+#: accuracy of each gain row (a small row of ``P_i``): 1e-9 takes about a third fewer steps there.
+#: A solve's error of 1e-9 moves an interpolant through it by at most its Lebesgue constant
+#: times that (< 4 for up to 81 first-kind nodes), so a map verified to :data:`MAP_TOL` on such
+#: solves is within about 1.4e-8 of the exact gain, inside the model's 1e-7 (docs/testing.md)
+SCHEDULE_RTOL = 1e-9
 
 
 def _cheb_points(m: int) -> np.ndarray:
@@ -102,9 +108,21 @@ class _Piecewise:
         alternatives = alternatives or (lambda a, b, kind: ())
         knots = [lo, *sorted(x for x in breaks if lo < x < hi), hi]
 
-        def fresh(a, b, kind, tried):
+        def fresh(a, b, kind, tried, inherited=None):
             return {"a": a, "b": b, "kind": kind, "m": m0, "vals": None, "known": np.zeros(3 * m0, bool),
-                    "tried": tried, "previous": None}
+                    "tried": tried, "previous": None, "inherited": inherited}
+
+        def solved(p):  # a plain piece's exact values so far: (x, values), its inherited ones included
+            x = p["a"] + (p["b"] - p["a"]) * 0.5 * (_cheb_points(3 * p["m"])[p["known"]] + 1.0)
+            v = p["vals"][p["known"]]
+            if p["inherited"] is not None:
+                x, v = np.concatenate((x, p["inherited"][0])), np.concatenate((v, p["inherited"][1]))
+            return x, v
+
+        def inside(points, a, b):  # those strictly inside [a, b], enough of them to check a piece
+            x, v = points
+            keep = (x > a) & (x < b)
+            return (x[keep], v[keep]) if keep.sum() >= n_check else None
 
         work = [fresh(a, b, "plain", ("plain",)) for a, b in zip(knots[:-1], knots[1:]) if b > a]
         done = []
@@ -113,7 +131,10 @@ class _Piecewise:
             requests, needs = [], []
             for p in work:
                 m = p["m"]
-                nodes, check = _level_points(m, n_check, last_checks if m == m_max else None)
+                count = last_checks if m == m_max else None
+                if p["inherited"] is not None:  # checked at the solves inside it, and at both ends
+                    count = 2
+                nodes, check = _level_points(m, n_check, count)
                 need = (nodes | check) & ~p["known"]
                 needs.append((nodes, check, need))
                 requests.append((p["kind"], p["a"], p["b"], _cheb_points(3 * m)[need]))
@@ -130,6 +151,9 @@ class _Piecewise:
                 vals = p["vals"]
                 c = _cheb_coeffs(vals[nodes])
                 e = float(np.max(err(_cheb_eval(c, _cheb_points(3 * m)[check]), vals[check], kind)))
+                if p["inherited"] is not None:
+                    x, v = p["inherited"]
+                    e = max(e, float(np.max(err(_cheb_eval(c, (2.0 * x - a - b) / (b - a)), v, kind))))
                 if e < tol:
                     done.append((a, b, kind, c))
                     self.max_error = max(self.max_error, e)
@@ -152,9 +176,11 @@ class _Piecewise:
                     mid = 0.5 * (a + b)
                     if kind != "plain":  # a singular end: its child at the end keeps 1/16
                         mid = a + (b - a) / 16 if a == lo else b - (b - a) / 16
+                    points = solved(p) if kind == "plain" else None
                     for lo_, hi_ in ((a, mid), (mid, b)):
                         k = kind if kind in alternatives(lo_, hi_, kind) else "plain"
-                        nxt.append(fresh(lo_, hi_, k, tuple(dict.fromkeys(("plain", k)))))
+                        inherited = inside(points, lo_, hi_) if points is not None and k == "plain" else None
+                        nxt.append(fresh(lo_, hi_, k, tuple(dict.fromkeys(("plain", k))), inherited))
             work = nxt
         done.sort(key=lambda p: p[0])
         self._set_pieces([p[0] for p in done] + [done[-1][1]], [p[2] for p in done],
@@ -456,7 +482,7 @@ class ScheduleGainMap:
 
     def __init__(self, game: Game, schedule: Callable, breakpoints: Sequence[float],
                  tol: float = MAP_TOL, floor: float = 1e-2, frozen: Optional["GainMap"] = None,
-                 rtol: float = BUILD_RTOL):
+                 rtol: float = SCHEDULE_RTOL):
         if not breakpoints:
             raise ValueError("a scheduled horizon needs the schedule's breakpoints (e.g. t_S, t_E)")
         self.game, self.tol = game, tol

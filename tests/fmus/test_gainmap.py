@@ -106,6 +106,28 @@ def test_schedule_gain_map_step_transition():
     assert not np.any(sm(1.4)[1])  # ... but not before t_S - T
 
 
+def test_piecewise_interpolant_of_a_boundary_layer_is_within_its_tolerance():
+    """A function with a layer of width 1/3000 at one end (as a scheduled gain has where a
+    breakpoint of alpha nears the horizon's start) needs bisected pieces; a child piece is
+    checked at its parent's solves inside it and at two fresh points next to its ends. The
+    interpolant is within its tolerance of the function everywhere (2001 points), not only
+    where it was checked."""
+    from fmus.common.gainmap import _Piecewise
+
+    def f(x):
+        return np.stack((np.exp(-3000.0 * (1.0 - x)), np.cos(3.0 * x)), axis=1)
+
+    def solve(requests):
+        return [f(a + (b - a) * 0.5 * (u + 1.0)) for _, a, b, u in requests]
+
+    err = lambda approx, exact, kind: np.abs(approx - exact).max(axis=1)
+    it = _Piecewise(solve, 0.0, 1.0, err, 1e-8, m0=27, m_max=81)
+    assert len(it.coeffs) >= 4 and it.n_exact == 0  # bisected towards the layer
+    x = np.linspace(0.0, 1.0, 2001)
+    approx = np.array([it.basis(it.piece(v), it.plain_u(it.piece(v), v)) @ it.coeffs[it.piece(v)] for v in x])
+    assert np.abs(approx - f(x)).max() <= 1e-8  # measured 1.3e-13 (384 solves, 6 pieces)
+
+
 def test_infinite_map_where_one_player_alone_cannot_stabilise():
     """The driver weights the heading but not the lateral position: alone (alpha = 1) it
     leaves y's integrator undetectable, and the ADAS's normalised gain grows like

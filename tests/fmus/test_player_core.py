@@ -40,6 +40,37 @@ def test_player_scheduled_rejects_adaptive_transition():
         PlayerCore("D", PlayerParams(solver=2), transition=TransitionParams(strategy=5))
 
 
+def test_scheduled_step_transition_map_ends_at_t_S():
+    """The step transition gives the driver full authority from t_S on, so its schedule has one
+    breakpoint and its map ends at t_S: at every later time the gains are those of the driver
+    alone with full authority over the whole horizon (the independent solve_ivp reference),
+    and before it they anticipate the step."""
+    from fmus.common.player import transition_schedule
+    from fmus.common.transition import TransitionParams
+
+    step = TransitionParams(strategy="step", t_S=2.0, t_E=6.0)
+    schedule, breakpoints = transition_schedule(step)
+    assert breakpoints == (2.0,)
+    assert transition_schedule(TransitionParams(strategy="linear", t_S=2.0, t_E=6.0))[1] == (2.0, 6.0)
+    core = PlayerCore("D", PlayerParams(solver=2), transition=step)
+    T = core.params.T_horizon
+    assert (core.schedule_map.t_lo, core.schedule_map.t_hi) == (2.0 - T, 2.0)
+    r_A, r_D = ref_coupled(0 * Q_A_MAX, Q_D_MAX)  # alpha = 1 over the whole horizon
+    for t in (2.0, 3.1, 5.99, 6.0, 9.0):
+        K_A, K_D = core.schedule_map(t)
+        assert not np.any(K_A)
+        assert np.abs(K_D - gain(r_D)).max() <= 1e-7 * np.abs(gain(r_D)).max(), t
+    # the step inside the horizon: the exact scheduled solve, each gain measured against at
+    # least 1 % of its size with full authority (the map's measure: the ADAS's gain fades to 0)
+    floor_A = 1e-2 * np.abs(gain(ref_coupled(Q_A_MAX, 0 * Q_D_MAX)[0])).max()
+    floor_D = 1e-2 * np.abs(gain(r_D)).max()
+    for t in (2.0 - 0.7 * T, 1.5, 1.99):
+        r_A, r_D = ref_coupled(Q_A_MAX, Q_D_MAX, alpha_of=schedule, t0=t, breaks=breakpoints)
+        K_A, K_D = core.schedule_map(t)
+        for K, r, floor in ((K_A, r_A, floor_A), (K_D, r_D, floor_D)):
+            assert np.abs(K - gain(r)).max() <= 1e-7 * max(np.abs(gain(r)).max(), floor), t
+
+
 def test_infinite_game_without_a_solution_at_alpha_0_names_the_adas_weights():
     """A drawn game (tests/reliability/test_properties.py): the ADAS weights yaw rate and
     steering rate only (its lateral-position weight 7.8e-261 is taken as 0, below 1e-15 of the
