@@ -106,6 +106,23 @@ def test_adaptive_responds_to_the_errors(e_y, e_psi, k1, k2, alpha):
     np.testing.assert_allclose(alpha_array(p, 5.0, e, e_psi), [alpha_of(p, 5.0, x, e_psi) for x in e], atol=1e-15)
 
 
+@pytest.mark.parametrize("strategy", STRATEGIES[:6])
+def test_alpha_array_broadcasts_the_time_and_both_errors(strategy):
+    """``t``, ``e_y`` and ``e_psi`` broadcast against each other whichever of them is an
+    array, for the strategies whose formula does not use the errors too (numpy's rules: a
+    scalar time with two errors gives two alphas); each entry is the scalar alpha_of."""
+    p = TransitionParams(strategy=strategy)
+    e_y, e_psi, times = np.array([0.1, -0.3]), np.array([0.05, 0.2]), np.array([2.0, 5.0, 9.0])
+    cases = [(5.0, e_y, 0.0, (2,)), (5.0, 0.0, e_psi, (2,)), (5.0, e_y, e_psi, (2,)),
+             (times, 0.1, 0.05, (3,)), (times[:, None], e_y, 0.05, (3, 2)), (times[:, None], 0.1, e_psi, (3, 2))]
+    for t, a, b, shape in cases:
+        out = alpha_array(p, t, a, b)
+        assert out.shape == shape, (t, a, b)
+        tt, aa, bb = np.broadcast_arrays(np.asarray(t, float), np.asarray(a, float), np.asarray(b, float))
+        want = [alpha_of(p, float(x), float(y), float(z)) for x, y, z in zip(tt.ravel(), aa.ravel(), bb.ravel())]
+        np.testing.assert_allclose(out.ravel(), want, atol=1e-15)
+
+
 def test_only_the_time_schedules_are_schedulable():
     assert [is_schedulable(s) for s in STRATEGIES] == [True] * 5 + [False] * 3
     assert is_schedulable(5) is False
