@@ -4,6 +4,8 @@
     .venv/bin/python benchmarks/bench_game.py --n 16           # more
     .venv/bin/python benchmarks/bench_game.py --before main    # and the solver of a git revision,
                                                                # side by side (same parameter sets)
+    .venv/bin/python benchmarks/bench_game.py --paper-vehicle  # random drivers on the paper's vehicle
+                                                               # (a population study's games)
 
 For random parameter sets in the documented ranges (vehicle data x0.5-2 of the paper's,
 v 10-50 m/s, each weight 0 or 0-50, R 0.05-20, horizon 0.3-3 s) it builds the players'
@@ -46,11 +48,12 @@ from game_reference import ref_coupled  # noqa: E402  (the tests' independent re
 VEHICLE = dict(M=1600.0, Jz=1800.0, lf=0.9, lr=1.7, Cf=45000.0, Cr=75000.0, i_s=16.0, Js=0.04, Cs=1.1, Ds=0.3)
 
 
-def draw(rng, solver: int) -> PlayerParams:
+def draw(rng, solver: int, paper_vehicle: bool = False) -> PlayerParams:
     veh = {k: v * rng.uniform(0.5, 2.0) for k, v in VEHICLE.items()}
     veh["v"] = rng.uniform(10, 50)
     weights = lambda: tuple(float(x) for x in rng.uniform(0, 50, 6) * (rng.random(6) < 0.6))
-    return PlayerParams(vehicle=VehicleParams(**veh), Q_A_max=weights(), Q_D_max=weights(),
+    vehicle = VehicleParams() if paper_vehicle else VehicleParams(**veh)  # the same draws of the rest
+    return PlayerParams(vehicle=vehicle, Q_A_max=weights(), Q_D_max=weights(),
                         R_A=float(rng.uniform(0.05, 20)), R_D=float(rng.uniform(0.05, 20)),
                         T_horizon=float(rng.uniform(0.3, 3)), solver=solver)
 
@@ -106,7 +109,7 @@ def independent_error(core: PlayerCore, rng) -> float:
 MODES = ((0, "receding finite"), (1, "infinite"), (2, "scheduled"))
 
 
-def measure(n: int, verbose: bool = True) -> dict:
+def measure(n: int, verbose: bool = True, paper_vehicle: bool = False) -> dict:
     """Per mode: build times, failures, exact-fallback pieces, largest gain error."""
     transition = TransitionParams(strategy=1)
     out = {}
@@ -114,7 +117,7 @@ def measure(n: int, verbose: bool = True) -> dict:
         rng = np.random.default_rng(100 + solver)
         times, errors, failed, exact_pieces, independent = [], [], 0, 0, []
         for _ in range(n):
-            params = draw(rng, solver)
+            params = draw(rng, solver, paper_vehicle)
             t0 = time.perf_counter()
             try:
                 core = PlayerCore("D", params, transition=transition if solver == 2 else None)
@@ -142,14 +145,15 @@ def line(label: str, r: dict, n: int) -> str:
             + (f", vs solve_ivp {max(r['independent']):.1e}" if r.get("independent") else ""))
 
 
-def before(rev: str, n: int) -> dict:
+def before(rev: str, n: int, paper_vehicle: bool = False) -> dict:
     """:func:`measure` with the solver of git revision ``rev`` (its fmus/ in a temporary dir)."""
     with tempfile.TemporaryDirectory() as tmp:
         archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "fmus"], check=True,
                                  capture_output=True).stdout
         with tarfile.open(fileobj=__import__("io").BytesIO(archive)) as tar:
             tar.extractall(tmp, filter="data")
-        res = subprocess.run([sys.executable, __file__, "--n", str(n), "--json", "--root", tmp],
+        res = subprocess.run([sys.executable, __file__, "--n", str(n), "--json", "--root", tmp]
+                             + (["--paper-vehicle"] if paper_vehicle else []),
                              check=True, capture_output=True, text=True, env={**os.environ})
         return json.loads(res.stdout)
 
@@ -158,15 +162,18 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--n", type=int, default=6, help="random parameter sets per mode")
     parser.add_argument("--before", metavar="REV", help="also measure the solver of this git revision")
+    parser.add_argument("--paper-vehicle", action="store_true",
+                        help="the paper's vehicle (v included) for every set; the drivers and the ADAS drawn as before")
     parser.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--root", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.json:
-        print(json.dumps(measure(args.n, verbose=False)))
+        print(json.dumps(measure(args.n, verbose=False, paper_vehicle=args.paper_vehicle)))
         return 0
-    print(f"New game: gain-map build time over {args.n} random parameter sets per mode")
-    old = before(args.before, args.n) if args.before else None
-    new = measure(args.n)
+    on = "on the paper's vehicle" if args.paper_vehicle else "(vehicle data x0.5-2)"
+    print(f"New game: gain-map build time over {args.n} random parameter sets per mode {on}")
+    old = before(args.before, args.n, args.paper_vehicle) if args.before else None
+    new = measure(args.n, paper_vehicle=args.paper_vehicle)
     for _, name in MODES:
         if old is not None:
             print(line(f"{name} ({args.before})", old[name], args.n))
