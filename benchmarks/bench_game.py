@@ -6,6 +6,8 @@
                                                                # side by side (same parameter sets)
     .venv/bin/python benchmarks/bench_game.py --paper-vehicle  # random drivers on the paper's vehicle
                                                                # (a population study's games)
+    .venv/bin/python benchmarks/bench_game.py --strategy sigmoid   # the scheduled horizon's transition
+                                                               # (default linear)
 
 For random parameter sets in the documented ranges (vehicle data x0.5-2 of the paper's,
 v 10-50 m/s, each weight 0 or 0-50, R 0.05-20, horizon 0.3-3 s) it builds the players'
@@ -109,9 +111,9 @@ def independent_error(core: PlayerCore, rng) -> float:
 MODES = ((0, "receding finite"), (1, "infinite"), (2, "scheduled"))
 
 
-def measure(n: int, verbose: bool = True, paper_vehicle: bool = False) -> dict:
+def measure(n: int, verbose: bool = True, paper_vehicle: bool = False, strategy: str = "linear") -> dict:
     """Per mode: build times, failures, exact-fallback pieces, largest gain error."""
-    transition = TransitionParams(strategy=1)
+    transition = TransitionParams(strategy=strategy)
     out = {}
     for solver, name in MODES:
         rng = np.random.default_rng(100 + solver)
@@ -145,14 +147,15 @@ def line(label: str, r: dict, n: int) -> str:
             + (f", vs solve_ivp {max(r['independent']):.1e}" if r.get("independent") else ""))
 
 
-def before(rev: str, n: int, paper_vehicle: bool = False) -> dict:
+def before(rev: str, n: int, paper_vehicle: bool = False, strategy: str = "linear") -> dict:
     """:func:`measure` with the solver of git revision ``rev`` (its fmus/ in a temporary dir)."""
     with tempfile.TemporaryDirectory() as tmp:
         archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "fmus"], check=True,
                                  capture_output=True).stdout
         with tarfile.open(fileobj=__import__("io").BytesIO(archive)) as tar:
             tar.extractall(tmp, filter="data")
-        res = subprocess.run([sys.executable, __file__, "--n", str(n), "--json", "--root", tmp]
+        res = subprocess.run([sys.executable, __file__, "--n", str(n), "--json", "--root", tmp,
+                              "--strategy", strategy]
                              + (["--paper-vehicle"] if paper_vehicle else []),
                              check=True, capture_output=True, text=True, env={**os.environ})
         return json.loads(res.stdout)
@@ -164,16 +167,20 @@ def main(argv=None) -> int:
     parser.add_argument("--before", metavar="REV", help="also measure the solver of this git revision")
     parser.add_argument("--paper-vehicle", action="store_true",
                         help="the paper's vehicle (v included) for every set; the drivers and the ADAS drawn as before")
+    parser.add_argument("--strategy", default="linear",
+                        choices=("step", "linear", "cooperative", "sigmoid", "exponential"),
+                        help="the transition of the scheduled horizon (t_S = 3 s, t_E = 8 s)")
     parser.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--root", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.json:
-        print(json.dumps(measure(args.n, verbose=False, paper_vehicle=args.paper_vehicle)))
+        print(json.dumps(measure(args.n, verbose=False, paper_vehicle=args.paper_vehicle, strategy=args.strategy)))
         return 0
     on = "on the paper's vehicle" if args.paper_vehicle else "(vehicle data x0.5-2)"
-    print(f"New game: gain-map build time over {args.n} random parameter sets per mode {on}")
-    old = before(args.before, args.n, args.paper_vehicle) if args.before else None
-    new = measure(args.n, paper_vehicle=args.paper_vehicle)
+    print(f"New game: gain-map build time over {args.n} random parameter sets per mode {on}; "
+          f"scheduled: the {args.strategy} transition")
+    old = before(args.before, args.n, args.paper_vehicle, args.strategy) if args.before else None
+    new = measure(args.n, paper_vehicle=args.paper_vehicle, strategy=args.strategy)
     for _, name in MODES:
         if old is not None:
             print(line(f"{name} ({args.before})", old[name], args.n))
