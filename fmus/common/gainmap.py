@@ -95,7 +95,10 @@ class _Piecewise:
     ``err(3m) ~ err(m) (err(m) / err(m/3))^3``, or ``err(m0) < 1e-3`` at the first level), else
     replaced by an ``alternatives(a, b, kind)`` kind not yet tried on it, else bisected. A piece
     that still cannot be resolved (``max_pieces`` or ``min_width`` reached) is kept as an
-    *exact* piece (no coefficients): the caller solves exactly there. ``last_checks``: the
+    *exact* piece (no coefficients): the caller solves exactly there. A plain piece's plain
+    halves are checked at its exact solves inside them (at least ``n_check`` of them, spread over
+    the half by its own points) and at the two fresh points nearest their ends, instead of a
+    fresh subset: the solves are paid for already. ``last_checks``: the
     number of fresh points at the last level (``m_max``) if not the same rule as at the others
     (the fresh points of the last level are never nodes of a finer one: they serve the check
     alone).

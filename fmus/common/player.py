@@ -119,14 +119,14 @@ def transition_schedule(transition) -> tuple[Callable, tuple[float, ...]]:
     """``(alpha(s), breakpoints)`` of a schedulable transition (:mod:`fmus.common.transition`):
     the times where alpha is not smooth, ``t_S`` and ``t_E``, or ``t_S`` alone for the step
     (1 from ``t_S`` on, so nothing changes at ``t_E``: its gain map ends at ``t_S``)."""
-    from .transition import STEP, alpha_array, is_schedulable, strategy_index  # lazy: only mode 2 needs it
+    from .transition import STEP, alpha_array, is_schedulable  # lazy: only mode 2 needs it
 
     transition.validate()
     if not is_schedulable(transition.strategy):
         raise ParameterError("strategy", transition.strategy,
                              "the adaptive transition depends on the tracking errors, so it is not "
                              "known in advance: it cannot be used with solver = 2 (scheduled horizon)")
-    step = strategy_index(transition.strategy) == STEP
+    step = transition.index == STEP
     return (lambda s: alpha_array(transition, s)), ((float(transition.t_S),) if step else
                                                      (float(transition.t_S), float(transition.t_E)))
 
