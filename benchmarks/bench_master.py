@@ -17,7 +17,6 @@ no-op stubs.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import statistics
 import subprocess
@@ -25,6 +24,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 
@@ -39,18 +39,9 @@ from takeover.engine.run import Runner  # noqa: E402
 DLC = {"Track.maneuver": 1, "strategy": 5}
 
 
-@contextlib.contextmanager
 def python_loop():
     """Runs in the block step with the master's Python loop instead of its native tick."""
-    saved = os.environ.get("TAKEOVER_STEPPER")
-    os.environ["TAKEOVER_STEPPER"] = "python"
-    try:
-        yield
-    finally:
-        if saved is None:
-            del os.environ["TAKEOVER_STEPPER"]
-        else:
-            os.environ["TAKEOVER_STEPPER"] = saved
+    return mock.patch.dict(os.environ, {"TAKEOVER_STEPPER": "python"})
 
 
 def stepping_wall(runner, ordering, overrides=DLC):

@@ -194,13 +194,11 @@ def _solve_infinite_normalised(game: Game, F_A, F_D, initial):
     """Coupled AREs of the normalised game (``Q_i_max``, ``F_i`` scaled by the authority)."""
     A, Q_A, Q_D = game.A, game.Q_A_max, game.Q_D_max
     if initial is not None:
-        best = _newton_are(A, F_A, F_D, Q_A, Q_D, *initial)
-        if best is not None:
-            res, P_A, P_D = best
-            scale = max(np.abs(Q_A).max(), np.abs(Q_D).max(), 1e-300)
-            rel = res / (scale * max(1.0, np.abs(P_A).max(), np.abs(P_D).max()))
-            if rel < 1e-11 and np.linalg.eigvals(A - F_A @ P_A - F_D @ P_D).real.max() < 0:
-                return P_A, P_D
+        res, P_A, P_D = _newton_are(A, F_A, F_D, Q_A, Q_D, *initial)
+        scale = max(np.abs(Q_A).max(), np.abs(Q_D).max(), 1e-300)
+        rel = res / (scale * max(1.0, np.abs(P_A).max(), np.abs(P_D).max()))
+        if rel < 1e-11 and np.linalg.eigvals(A - F_A @ P_A - F_D @ P_D).real.max() < 0:
+            return P_A, P_D
     # a fresh solve; F_i = B_i R~_i^-1 B_i' with R~_i = R_i / w_i (w_i = 0: the player is silent)
     B_A, B_D = game.B_A, game.B_D
     wA = _weight_of(F_A, game.F_A)
