@@ -93,7 +93,7 @@ def _prepare(A, B_A, B_D, R_A, R_D):
     R_A, R_D = _mat_R(R_A, B_A.shape[1]), _mat_R(R_D, B_D.shape[1])
     G_A = np.linalg.solve(R_A, B_A.T)  # R^-1 B'   (m_i, n):  K_i = G_i P_i
     G_D = np.linalg.solve(R_D, B_D.T)
-    return A, B_A, B_D, G_A, G_D, B_A @ G_A, B_D @ G_D
+    return A, B_A, B_D, G_A, G_D, _sym(B_A @ G_A), _sym(B_D @ G_D)  # F_i, symmetric to the last bit
 
 
 # -------------------------------------------------------------------- right-hand side
@@ -103,7 +103,8 @@ def riccati_rhs(P_A, P_D, A, F_A, F_D, Q_A, Q_D, w_A=1.0, w_D=1.0):
     ``w_i`` multiply ``F_i`` (the authority scaling of the module docstring); they may be
     arrays over the batch axis. Written with the closed loop ``A_cl = A - F_A P_A - F_D P_D``:
     ``-dP_i/dt = A_cl' P_i + P_i A_cl + P_i F_i P_i + Q_i``, the module docstring's equation
-    regrouped (fewer products, and symmetric to the last bit for symmetric ``P_i``).
+    regrouped (fewer products, and symmetric to the last bit), for symmetric ``P_i`` and ``F_i``
+    (:func:`_rhs_pair`).
     """
     P = np.stack(np.broadcast_arrays(np.asarray(P_A, float), np.asarray(P_D, float)))
     lead = P.ndim - 3  # batch axes
@@ -123,23 +124,32 @@ def riccati_rhs(P_A, P_D, A, F_A, F_D, Q_A, Q_D, w_A=1.0, w_D=1.0):
 def _rhs_pair(P, A, F, Q, w, c=None):
     """:func:`riccati_rhs` on both players stacked on the first axis (``P``: (2, ..., n, n),
     ``F`` and ``w`` broadcastable to it; ``Q`` times ``c[..., None, None]`` if ``c`` is given):
-    one numpy operation per product for both, in place where it can."""
-    FP = np.matmul(F, P)
-    if w is not None:
-        FP *= w
-    Acl = A - FP[0]
-    Acl -= FP[1]
-    M = np.matmul(P, Acl)
-    W = np.matmul(P, FP)  # P_i F_i P_i (times w_i)
-    M += np.swapaxes(M, -1, -2)
-    W += np.swapaxes(W, -1, -2)
-    W *= 0.5
-    M += W
-    if c is None:
-        M += Q
+    one numpy operation per product for both, in place where it can.
+
+    With ``P_i`` and ``F_i`` symmetric (as everywhere here), ``F_i P_i = (P_i F_i)'``, so the
+    right-hand side ``P_i Acl + Acl' P_i + P_i F_i P_i + Q_i`` is ``N_i + N_i' + Q_i`` with the one
+    product ``N_i = (Acl' + P_i F_i / 2) P_i`` per player: two products where the closed loop
+    written out needs three, and the sum exactly symmetric."""
+    n = P.shape[-1]
+    if F.ndim == 4 and F.shape[1] == 1 and P.ndim == 4 and P.flags.c_contiguous:  # one F_i for the batch:
+        G = np.matmul(P.reshape(2, -1, n), F.reshape(2, n, n)).reshape(P.shape)  # one product per player
     else:
-        M += Q * c[..., None, None]
-    return M
+        G = np.matmul(P, F)  # P_i F_i (times w_i)
+    if w is not None:
+        G *= w
+    C = np.swapaxes(A, -1, -2) - G[0]  # Acl'
+    C -= G[1]
+    G *= 0.5
+    G += C
+    N = np.matmul(G, P)
+    N += np.swapaxes(N, -1, -2)
+    if c is None:
+        N += Q
+    elif Q.ndim == 4 and Q.shape[1] == 1 and N.ndim == 4:  # one Q_i for the batch, c_i per member:
+        N.reshape(2, -1, n * n)[...] += c[:, :, None] * Q.reshape(2, 1, n * n)  # over whole rows
+    else:
+        N += Q * c[..., None, None]
+    return N
 
 
 def _sym(P):
