@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.linalg import solve_continuous_are
+from scipy.linalg import solve_continuous_are, solve_continuous_lyapunov
 
 from fmus.common import riccati as ric
 from fmus.common.errors import GameSolverError
@@ -387,6 +387,39 @@ def test_newton_from_a_singular_jacobian_takes_least_squares_steps():
     res, P_A, P_D = ric._newton_are(A, F1, F1, Q_A, Q_D, ZERO, ZERO)
     r = max(np.abs(x).max() for x in residuals(P_A, P_D, Q_A, Q_D))
     assert r < 3e-12 and abs(res - r) <= 1e-12
+
+
+def test_newton_least_squares_steps_on_an_exactly_singular_jacobian_reach_the_solution():
+    """The ADAS steering alone (the driver's hands off: F_D = 0; the driver still weights the
+    lane, Q_D_MAX) on the car with a seventh state that nobody steers, weights or feels
+    (xdot_7 = 0, a decoupled integrator): its entry P_i[7, 7] enters neither equation (the
+    Kronecker Jacobian's column for it is exactly zero for both players), so at every iterate
+    the Jacobian is singular, the batched solve fails and every step of both members of the batch
+    is the least-squares one. Two stabilising starts with the seventh row zero (the ADAS's LQR
+    for Q = I, its gain doubled with the driver's P = I). Against independent references: the
+    car's block of P_A is scipy's CARE (the ADAS alone), of P_D the Lyapunov equation of the
+    ADAS's closed loop (the driver's cost of a loop it does not steer); the seventh row and
+    column stay 0 (the minimum-norm step leaves the free entry at its start). Measured 4.8e-14
+    (P_A) and 2.6e-13 (P_D), the references' own error (the game without the seventh state, whose
+    Jacobian is regular, differs from them by as much and from this one by 2e-16); P_i[1:6, 7]
+    at most 4e-21 of P's size (the equations fix them), the free P_A[7, 7] 1.3e-11 (the SVD's
+    rounding of the first, large steps, which no equation pulls back: 1.5e-10 with the right-hand
+    side's products grouped otherwise, so bounded at 1e-8); the residual 9.1e-13 (weights of
+    scale 20). A step of the singular values (lstsq(...)[-1]) or none leaves the start the best
+    iterate, 10 % off."""
+    E = lambda X: np.pad(X, ((0, 1), (0, 1)))  # the car's 6x6 block in the 7-state game
+    B7 = np.append(B, 0.0)[:, None]
+    care_I = solve_continuous_are(A, Bc, np.eye(6), np.eye(1))
+    P_A0, P_D0 = np.array([E(care_I), E(2 * care_I)]), np.array([np.zeros((7, 7)), E(np.eye(6))])
+    res, P_A, P_D = ric._newton_are_batch(E(A), B7 @ B7.T, np.zeros((7, 7)), E(Q_A_MAX), E(Q_D_MAX), P_A0, P_D0)
+    ref_A = solve_continuous_are(A, Bc, Q_A_MAX, np.eye(1))
+    ref_D = solve_continuous_lyapunov((A - F1 @ ref_A).T, -Q_D_MAX)
+    for k in range(2):
+        assert rel(P_A[k, :6, :6], ref_A) < 5e-13 and rel(P_D[k, :6, :6], ref_D) < 3e-12, k
+        for P, r in ((P_A[k], ref_A), (P_D[k], ref_D)):
+            size = np.abs(r).max()
+            assert np.abs(P[:6, 6]).max() < 1e-14 * size and abs(P[6, 6]) < 1e-8 * size, k
+    assert np.all(res < 1e-11)
 
 
 def test_infinite_from_a_given_start_and_from_a_bad_one():
