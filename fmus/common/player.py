@@ -43,6 +43,7 @@ from .errors import ParameterError
 from .errors import GameSolverError
 from .gainmap import MAP_TOL, GainMap, ScheduleGainMap
 from .game import Game
+from .sampled import SampledLoop, check_loop
 from .vehicle_data import N_STATES, STATE_NAMES, VehicleParams
 
 ROLES = ("A", "D")
@@ -200,6 +201,7 @@ class PlayerCore:
         self._own_gain = (self.gain_map.gain_A if role == "A" else self.gain_map.gain_D) \
             if self.gain_map is not None else None
         self._index = 0 if role == "A" else 1
+        self._loops: dict = {}  # sampled_loop's results per step size
 
     # ------------------------------------------------------------------ the law
     def gains(self, t: float, alpha: float):
@@ -221,6 +223,26 @@ class PlayerCore:
         [0, 1] (ignored with the scheduled horizon, which uses its own schedule).
         """
         return self.torque_of_error(t, np.asarray(x, float) - np.asarray(x_ref, float), alpha)
+
+    def sampled_loop(self, h: float) -> SampledLoop:
+        """The steering loop of this game (its vehicle, both players' gains) sampled every ``h``
+        [s], as a co-simulation runs it (:mod:`fmus.common.sampled`): the least stable over the
+        authority (11 alphas in [0, 1]) or, with the scheduled horizon, over the schedule (its
+        constant ends and 41 times across the map). Cached per step size."""
+        h = float(h)
+        loop = self._loops.get(h)
+        if loop is None:
+            game = self.game
+            B = np.hstack((game.B_A, game.B_D))
+            stack = lambda K: np.vstack([np.reshape(k, (-1, game.n)) for k in K])  # noqa: E731
+            if self.schedule_map is None:
+                points = [(f"alpha = {a:g}", stack(self.gains(0.0, a))) for a in np.linspace(0.0, 1.0, 11)]
+            else:
+                sm = self.schedule_map
+                times = [sm.t_lo - 1.0, *np.linspace(sm.t_lo, sm.t_hi, 41), sm.t_hi + 1.0]
+                points = [(f"t = {t:.4g} s", stack(sm(t))) for t in times]
+            loop = self._loops[h] = check_loop(game.A, B, points, h)
+        return loop
 
     def torque_of_error(self, t: float, e: np.ndarray, alpha: float, gain: Optional[np.ndarray] = None) -> float:
         """:meth:`torque` of the tracking error ``e = x - x_ref`` (a float64 array of 6);

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from pythonfmu.enums import Fmi2Status
 
 from .clock import TickClock
 from .errors import ParameterError
@@ -105,6 +106,7 @@ class PlayerSlave(Slave):
         self.clock = TickClock(0.0)
         self._cached = None  # the outputs for the current inputs and time, once computed
         self._cached_at = -1.0  # ... at this input generation
+        self._loop_h = None  # the step size the sampled loop was last checked for
 
     # ------------------------------------------------------------------ FMI side
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
@@ -131,6 +133,7 @@ class PlayerSlave(Slave):
         except GameSolverError as e:
             raise ParameterError("solver", int(self.solver), str(e)) from e
         self._cached = None
+        self._loop_h = None  # a new game: its sampled loop is checked at its first step
         return core
 
     def _fresh(self) -> bool:
@@ -158,8 +161,23 @@ class PlayerSlave(Slave):
         # cached outputs (see _fresh) were computed from these inputs, which checked them
         if self._cached is None or self._cached_at != self._fmi_view[-1]:
             self._inputs()  # a bad input fails the step, naming it
+        if self._loop_h is None or abs(h - self._loop_h) > 1e-6 * self._loop_h:  # the first step, or a
+            self._loop_h = h  # new step size (not one that a host's time arithmetic moved by an ulp)
+            self._check_sampled_loop(h)
         self.clock.advance(t, h)
         self._cached = None
+
+    def _check_sampled_loop(self, h: float) -> None:
+        """A warning (once per step size) where the steering loop of this game, sampled every
+        ``h`` as the co-simulation runs it, is unstable although the game's continuous loop is
+        not (:mod:`fmus.common.sampled`): the run still steps, but is not the game's."""
+        loop = self.core.sampled_loop(h)
+        if not loop.stable:
+            self.log(f"{self.instance_name}: sampled every {h * 1e3:.4g} ms, the steering loop "
+                     f"with this game's gains is unstable (spectral radius {loop.radius:.4g} at {loop.where}; "
+                     f"its fastest mode {loop.rate:.4g} 1/s), so the run is not the continuous game's: a step "
+                     f"of {loop.h_stable * 1e3:.3g} ms or less samples it stably, or larger torque weights "
+                     f"(R_A = {float(self.R_A):g}, R_D = {float(self.R_D):g}) slow it", Fmi2Status.warning)
 
     def compute(self, e, alpha) -> tuple:
         """The outputs at the current time from the tracking error ``e`` and ``alpha``, in the

@@ -11,20 +11,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 from fmus.common.errors import ParameterError
+from fmus.common.sampled import zoh_matrices
 from fmus.common.vehicle_data import N_STATES, STATE_NAMES, VehicleParams
-
-
-def zoh_matrices(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact ZOH discretisation of ``xdot = A x + B u`` over a step ``h``."""
-    n = A.shape[0]
-    aug = np.zeros((n + 1, n + 1))
-    aug[:n, :n] = A
-    aug[:n, n] = B
-    phi = expm(aug * h)
-    return phi[:n, :n].copy(), phi[:n, n].copy()
 
 
 class VehicleModel:

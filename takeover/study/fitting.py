@@ -54,7 +54,7 @@ from scipy.optimize import least_squares
 from fmus.common.game import Game
 from fmus.common.riccati import solve_finite_batch
 from fmus.common.vehicle_data import VehicleParams
-from fmus.vehicle.model import zoh_matrices
+from fmus.common.sampled import zoh_matrices
 
 from .drivers import STATES, Driver, write_panel
 
