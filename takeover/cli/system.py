@@ -88,6 +88,8 @@ def cmd_run(args) -> int:
                 print(f"{label}: {max(result.record.n - 1, 0)} steps of {system.step_size:g} s, ordering "
                       f"{result.ordering}, {result.wall:.3f} s wall")
                 print_result(result)
+                for warning in result.warnings:
+                    print(f"takeover: warning: {warning}", file=sys.stderr)
                 if out is not None:
                     csv, js = result.write(out)
                     print(f"results: {csv} {js}")

@@ -120,10 +120,13 @@ class Slave:
         self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.unzipdir,
                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self.messages: deque[str] = deque(maxlen=20)
+        self.warnings: list[str] = []  # this run's warnings (the first line of each, the first 10)
 
         def logger(env, instance, status, category, message):
             text = message.decode("utf-8", "replace") if message else ""
             self.messages.append(f"[{STATUS[status] if 0 <= status < 6 else status}] {text}")
+            if status == 1 and len(self.warnings) < 10 and text.strip():
+                self.warnings.append(text.strip().splitlines()[0])
 
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = fmi2CallbackLoggerTYPE(logger)
@@ -669,6 +672,7 @@ class Master:
             if f:
                 return f
             s.messages.clear()
+            s.warnings.clear()
         self.signals[:] = 0.0
         self.initialized = False
         self.fresh = True

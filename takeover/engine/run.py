@@ -81,6 +81,9 @@ class RunResult:
     #: where the failure happened: "initialize" (an FMU refused a parameter or its rules
     #: between parameters at start: a bad value, as in the system description) or "run"
     stage: str = "run"
+    #: the FMUs' warnings during the run (one line each), e.g. a steering loop that the
+    #: communication step samples unstably (fmus/common/sampled.py)
+    warnings: tuple = ()
 
     @property
     def ok(self) -> bool:
@@ -110,6 +113,7 @@ class RunResult:
                                              "message": str(self.failure)},
             "wall_time_s": self.wall,
             "metrics": self.metrics,
+            **({"warnings": list(self.warnings)} if self.warnings else {}),
             **({"realtime": self.realtime} if self.realtime is not None else {}),
             **self.extra,
             "parameters": {c: {p.name: p.value for p in ps.values()} for c, ps in self.parameters.items()},
@@ -225,7 +229,8 @@ class Runner:
                 m.detach()
         m.interrupted = None  # handled: the next run starts afresh
         result = RunResult(self.system, algo.name, params, rec, failure, wall, n_steps, step_times,
-                           None if pacer is None else pacer.stats(), extra, stage)
+                           None if pacer is None else pacer.stats(), extra, stage,
+                           tuple(w for s in m.slaves for w in getattr(s, "warnings", ())))
         if failure is None:
             result.failure = non_finite_metrics(result)
         return result
