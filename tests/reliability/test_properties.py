@@ -6,6 +6,9 @@ by the last test. The one exception is a game without a solution (the infinite h
 the lateral position unweighted by a player: nowhere stabilisable if neither weights it, else
 not at the end where that player has full authority, by the test's own criterion): it may
 fail, with a one-line error naming those weights. Runs never hang (hypothesis deadline per example, pytest-timeout per test).
+Finite is not all: an in-process run whose steering loop the 10 ms step samples stably never
+drives the driver's torque to its saturation; one it samples unstably (a strong player on
+the fast steering modes, about 2 % of such draws; the players warn) is counted and printed.
 
 Most examples run the paper's Algorithm 1 in process (``takeover.engine.reference``, the same cores as
 the FMUs, fast); a few go through the five FMUs (``takeover.engine.run.Runner``, one reused runner)."""
@@ -53,7 +56,7 @@ def parameters(draw):
     return ov
 
 
-OUTCOMES = {"drawn": 0, "finite": 0, "no solution": 0}
+OUTCOMES = {"drawn": 0, "finite": 0, "no solution": 0, "unstable when sampled": 0}
 FINITE_BY_SOLVER = {0: 0, 1: 0, 2: 0}  # finished finite, per solver mode (0 receding, 1 infinite, 2 scheduled)
 
 
@@ -99,7 +102,8 @@ def test_in_process_runs_finish_finite(fmus, ov):
     from takeover.engine.reference import Algorithm1, component_values
     OUTCOMES["drawn"] += 1
     try:
-        out = Algorithm1(component_values(_system(), ov)).simulate(250, 0.01)
+        alg = Algorithm1(component_values(_system(), ov))
+        out = alg.simulate(250, 0.01)
     except Exception as e:  # only a game without a solution may fail, naming its weights
         if _without_solution(ov) and type(e).__name__ == "GameSolverError" and _names_the_bad_weights(str(e), ov):
             OUTCOMES["no solution"] += 1
@@ -107,6 +111,13 @@ def test_in_process_runs_finish_finite(fmus, ov):
         pytest.fail(f"{type(e).__name__}: {e} for {ov}")
     bad = [c for c, v in out.items() if not np.all(np.isfinite(v))]
     assert not bad, f"non-finite {bad} for {ov}"
+    # finite is not enough: a loop the 10 ms step samples unstably (the players warn) runs at
+    # the driver's saturation; one it samples stably never gets there (fmus/common/sampled.py)
+    if not alg.driver.sampled_loop(0.01).stable:
+        OUTCOMES["unstable when sampled"] += 1
+    else:
+        peak = float(np.abs(out["DriverPlayer.T_D"]).max())
+        assert peak < alg.human.T_max, f"the driver's torque reached its saturation ({peak:g} N m) for {ov}"
     OUTCOMES["finite"] += 1
     FINITE_BY_SOLVER[ov["solver"]] += 1
     tally("7 random valid parameter sets (in process): finite")
@@ -153,7 +164,9 @@ def test_share_of_finite_runs_is_all_of_them():
           f"finite (share {share:.2f}); {OUTCOMES['no solution']} of {OUTCOMES['drawn']} draws have none "
           f"(infinite horizon, y unweighted where a player has full authority) and failed naming those "
           f"weights; finite by "
-          f"solver: receding {FINITE_BY_SOLVER[0]}, infinite {FINITE_BY_SOLVER[1]}, scheduled {FINITE_BY_SOLVER[2]}")
+          f"solver: receding {FINITE_BY_SOLVER[0]}, infinite {FINITE_BY_SOLVER[1]}, scheduled {FINITE_BY_SOLVER[2]}; "
+          f"{OUTCOMES['unstable when sampled']} of the in-process runs with a steering loop the 10 ms step "
+          f"samples unstably (warned; the others never saturate the driver's torque)")
     assert OUTCOMES["drawn"] == N_DRAWS, f"{OUTCOMES['drawn']} draws ran, {N_DRAWS} expected (run the whole file)"
     assert solvable > 0 and share == 1.0
     assert all(FINITE_BY_SOLVER.values()), FINITE_BY_SOLVER  # every solver mode was drawn
