@@ -82,6 +82,7 @@ class StandInResult:
     ok: bool = True
     failure: object = None
     record: object = None
+    warnings: tuple = ()
 
 
 class StandInRunner:

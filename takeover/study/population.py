@@ -347,12 +347,13 @@ class PopulationOutcome:
 
 def dataset_row(spec: RunSpec, index: int, params: Mapping[str, Any], result_row: Mapping[str, Any]) -> dict:
     """The dataset's row of a run: who (key, driver, its index, maneuver, strategy), the
-    driver's parameters, every metric of the worker's row, ok, failure, wall time."""
+    driver's parameters, every metric of the worker's row, ok, failure, warning, wall time."""
     row = {"key": spec.key, "driver": spec.driver, "index": index, "maneuver": spec.maneuver,
            "strategy": spec.strategy}
     row.update({column(n): v for n, v in params.items()})
     row.update({k: result_row[k] for k in METRIC_COLUMNS})
-    row.update(ok=result_row["ok"], failure=result_row["failure"], wall_s=result_row["wall_s"])
+    row.update(ok=result_row["ok"], failure=result_row["failure"], warning=result_row.get("warning", ""),
+               wall_s=result_row["wall_s"])
     return row
 
 

@@ -51,7 +51,7 @@ class ReportError(ValueError):
 
 
 def _grid_columns(rows) -> list[str]:
-    skip = set(ID_COLUMNS) | set(METRIC_COLUMNS) | {"ok", "failure", "wall_s"}
+    skip = set(ID_COLUMNS) | set(METRIC_COLUMNS) | {"ok", "failure", "warning", "wall_s"}
     return [k for k in rows[0] if k not in skip] if rows else []
 
 

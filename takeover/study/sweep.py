@@ -51,7 +51,7 @@ MANEUVERS = {name: TRACK_MANEUVERS.index(name) for name in ("LC", "DLC")}
 ID_COLUMNS = ("key", "maneuver", "strategy", "driver")
 METRIC_COLUMNS = ("E", "e_y", "e_psi", "beta", "T_D", "T_D_min", "T_D_max", "T_A_min", "T_A_max",
                   "delta_dot_min", "delta_dot_max", "max_abs_e_y")
-TAIL_COLUMNS = ("ok", "failure", "wall_s")
+TAIL_COLUMNS = ("ok", "failure", "warning", "wall_s")
 #: traces kept per run for the figures
 TRACES = ("Arbiter.alpha", "DriverPlayer.T_D", "AdasPlayer.T_A", "Vehicle.y", "Track.y_ref")
 
@@ -255,6 +255,7 @@ def execute(task: dict) -> dict:
         row[f"{name}_min"], row[f"{name}_max"] = lo, hi
     row["ok"] = bool(result.ok)
     row["failure"] = "" if result.ok else str(result.failure)
+    row["warning"] = " | ".join(result.warnings)  # e.g. a loop the step samples unstably: not the game's run
     row["wall_s"] = time.perf_counter() - t0
     rec = result.record
     traces = None
@@ -649,7 +650,7 @@ def read_table(path) -> list[dict]:
         for row in csv.DictReader(f):
             out: dict[str, Any] = {}
             for k, v in row.items():
-                if k in ("key", "maneuver", "strategy", "driver", "failure"):
+                if k in ("key", "maneuver", "strategy", "driver", "failure", "warning"):
                     out[k] = v
                 elif k == "ok":
                     out[k] = v == "True"

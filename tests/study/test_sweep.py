@@ -130,3 +130,21 @@ def test_execute_in_process_and_report(fmus_built, tmp_path):
                 for d in drivers]  # positive where the claim holds
         assert claim.n == len(drivers) and claim.holds_for == sum(x > 0 for x in gain), claim
         assert claim.median == pytest.approx(float(np.median(gain)), rel=1e-9, abs=1e-12), claim
+
+
+def test_a_row_carries_the_runs_warning(fmus_built, tmp_path):
+    """A sweep over R_D with a heavy weight on the wheel's rate: the strong arm's run (R_D = 0.3,
+    a steering loop the 10 ms step samples unstably, tests/fmus/test_sampled.py) keeps both
+    players' warning in its row, through the table and back; the light arm's row has none."""
+    from takeover.study.sweep import write_table
+
+    sweep = Sweep(strategies=("step",), maneuvers=("LC",), drivers=("d03",),
+                  grid={"Q_D_delta_dot": [50.0], "R_D": [0.3, 1.0]})
+    rows = [execute(spec.as_task())["row"] for spec in sweep.runs()]
+    by_R = {row["R_D"]: row for row in rows}
+    assert by_R[0.3]["ok"] and by_R[1.0]["ok"]
+    assert by_R[0.3]["warning"].count("is unstable") == 2 and "R_D = 0.3" in by_R[0.3]["warning"]
+    assert by_R[0.3]["T_D_max"] == 1000.0  # the run at the driver's saturation
+    assert by_R[1.0]["warning"] == ""
+    back = {row["R_D"]: row for row in read_table(write_table(rows, tmp_path / "table.csv"))}
+    assert back[0.3]["warning"] == by_R[0.3]["warning"] and back[1.0]["warning"] == ""
