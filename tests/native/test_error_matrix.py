@@ -101,3 +101,52 @@ def test_ecos_gets_an_error_and_its_message(built_fmus, name):
     lines = [line for line in output.splitlines() if "fmi2Error" in line]
     assert any(BAD[name][2] in line for line in lines), output
     assert any("fmi2DoStep refused" in line for line in lines), output  # and it cannot step on
+
+
+#: a game whose steering loop the 10 ms step samples unstably (tests/fmus/test_sampled.py): the
+#: players warn and step on
+STIFF = {"Q_D_delta_dot": 50.0, "R_D": 0.3}
+
+
+def _stiff_arguments(path):
+    return [a for name, value in STIFF.items() for a in (name, str(_variable(path, name).valueReference), "Real",
+                                                         repr(value))]
+
+
+def test_a_c_host_with_logging_off_steps_a_sampled_unstable_game_on(host, built_fmus, tmp_path):
+    """The DriverPlayer with a game its 10 ms step samples unstably, in the C host (logging off):
+    every step is fmi2OK (a warning, not an error) and the warning is not sent."""
+    folder = Path(extract(str(built_fmus["DriverPlayer"]), unzipdir=str(tmp_path / "d")))
+    sets = [a for name, value in STIFF.items() for a in ("--set", f"{_variable(folder, name).valueReference}={value!r}")]
+    result = subprocess.run([str(host), str(folder), *sets, "--out", "0", "--stop", "0.05"], capture_output=True,
+                            text=True, env=CLEAN_ENV, timeout=60)
+    assert result.returncode == 0, (result.stdout, result.stderr)
+    assert "is unstable" not in result.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(importlib.util.find_spec("libcosimpy") is None, reason="libcosimpy is not installed")
+def test_libcosim_gets_the_sampled_loop_warning_and_steps_on(built_fmus):
+    """libcosim (which instantiates with logging on) gets the one-line warning with status
+    warning, once, and the run steps on."""
+    path = built_fmus["DriverPlayer"]
+    result = subprocess.run([sys.executable, str(HERE / "bad_value_child.py"), "libcosim", str(path), "DriverPlayer",
+                             *_stiff_arguments(path)], capture_output=True, text=True, timeout=120)
+    output = result.stdout + result.stderr
+    warned = [line for line in output.splitlines() if "FMI status=warning" in line and "is unstable" in line]
+    assert len(warned) == 1 and "6.34 ms or less" in warned[0], output
+    assert "STATUS ok" in output, output
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(importlib.util.find_spec("ecospy") is None, reason="ecospy is not installed")
+def test_ecos_steps_a_sampled_unstable_game_on(built_fmus):
+    """Ecos (which instantiates with logging off: none of the FMU's non-error messages arrive)
+    steps the same game on without a failure."""
+    lib = Path(sys.prefix) / "lib"
+    env = dict(os.environ, LD_LIBRARY_PATH=os.pathsep.join(p for p in (str(lib), os.environ.get("LD_LIBRARY_PATH")) if p))
+    path = built_fmus["DriverPlayer"]
+    result = subprocess.run([sys.executable, str(HERE / "bad_value_child.py"), "ecos", str(path), "DriverPlayer",
+                             *_stiff_arguments(path)], capture_output=True, text=True, timeout=120, env=env)
+    output = result.stdout + result.stderr
+    assert result.returncode == 0 and "STATUS ok" in output and "fmi2Error" not in output, output
