@@ -328,7 +328,7 @@ class GainMap:
         self._known = Continuation()
         self._exact_cache: "collections.OrderedDict[float, tuple]" = collections.OrderedDict()
 
-        key = _gain_map_key(game, mode, tol, rtol)
+        key = self.key = _gain_map_key(game, mode, tol, rtol)  #: the cache key: the game and the map's settings
         cached = _GAIN_MAPS.get(key)
         if cached is None:
             plain_err, end_err = _normwise_error(d_A), _normwise_error(d_A, _END_FLOOR)
@@ -485,7 +485,7 @@ class ScheduleGainMap:
 
     def __init__(self, game: Game, schedule: Callable, breakpoints: Sequence[float],
                  tol: float = MAP_TOL, floor: float = 1e-2, frozen: Optional["GainMap"] = None,
-                 rtol: float = SCHEDULE_RTOL):
+                 rtol: float = SCHEDULE_RTOL, schedule_id: Optional[str] = None):
         if not breakpoints:
             raise ValueError("a scheduled horizon needs the schedule's breakpoints (e.g. t_S, t_E)")
         self.game, self.tol = game, tol
@@ -498,17 +498,23 @@ class ScheduleGainMap:
         self._shape = (game.n,) if game.single_input else None
         d_A = game.G_A.shape[0] * game.n
         self._d_A = d_A
+        # ``schedule_id``: a text that names the schedule (e.g. its transition's parameters); with it
+        # the verified map is cached per process like GainMap's (both players of a run, and every
+        # run of that driver, play the same game), else (any callable) it is built every time
+        self.key = None if schedule_id is None or frozen is not None else _gain_map_key(
+            game, f"scheduled|{schedule_id}|{bps!r}|{floor!r}", tol, rtol)
+        cached = None if self.key is None else _GAIN_MAPS.get(self.key)
+        self.from_cache = cached is not None  #: built by an earlier instance in this process
+        if cached is not None:
+            _GAIN_MAPS.move_to_end(self.key)
+            self.K_before, self.K_after = np.array(cached["K_before"]), np.array(cached["K_after"])
+            self._interp = _Piecewise.from_data(cached["interp"])
+            # an exact piece (none for the games tried) is solved at each call, as by the map built
+            self._exact = self._exact_solver(rtol, floor)[0] if self._interp.n_exact else None
+            self._set_counts()
+            return
 
-        full = full_authority(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max, game.R_A,
-                              game.R_D, T, game.S_A_max, game.S_D_max)
-
-        def exact(ts):
-            P_A, P_D = solve_scheduled_batch(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max,
-                                              game.R_A, game.R_D, ts, T, self.alpha, bps,
-                                              game.S_A_max, game.S_D_max, rtol=rtol, floor=floor / 10,  # a tenth:
-                                              full=full)  # the solves stay well inside the measure
-            return np.hstack(((game.G_A @ P_A).reshape(len(ts), -1), (game.G_D @ P_D).reshape(len(ts), -1)))
-
+        exact, full = self._exact_solver(rtol, floor)
         self._exact = exact
 
         # the constant ends: every member of the horizon sees one constant alpha; without a frozen
@@ -536,9 +542,34 @@ class ScheduleGainMap:
         self._interp = _Piecewise(solve_requests, self.t_lo, self.t_hi, _normwise_error(d_A, floor, sizes), tol,
                                   min_width=1e-6 * (self.t_hi - self.t_lo), breaks=inner, **levels,
                                   last_checks=levels["m_max"] // 6)  # as many as the level below
-        self.max_error, self.n_solves = self._interp.max_error, self._interp.n_solves
-        self.pieces = self._interp.coeffs
-        self.n_exact = self._interp.n_exact
+        if self.key is not None:
+            _GAIN_MAPS[self.key] = {"interp": self._interp.data(), "K_before": np.array(self.K_before),
+                                    "K_after": np.array(self.K_after)}
+            while len(_GAIN_MAPS) > _GAIN_MAPS_MAX:
+                _GAIN_MAPS.popitem(last=False)
+        self._set_counts()
+
+    def _exact_solver(self, rtol: float, floor: float):
+        """``(exact, full)``: the exact scheduled solve ``ts -> gains`` the map is built and checked
+        on, and each player's solve with full authority (its sizes and the equations' rate)."""
+        game, T, bps = self.game, self.game.T, self.breakpoints
+        full = full_authority(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max, game.R_A,
+                              game.R_D, T, game.S_A_max, game.S_D_max)
+
+        def exact(ts):
+            P_A, P_D = solve_scheduled_batch(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max,
+                                              game.R_A, game.R_D, ts, T, self.alpha, bps,
+                                              game.S_A_max, game.S_D_max, rtol=rtol, floor=floor / 10,  # a tenth:
+                                              full=full)  # the solves stay well inside the measure
+            return np.hstack(((game.G_A @ P_A).reshape(len(ts), -1), (game.G_D @ P_D).reshape(len(ts), -1)))
+
+        return exact, full
+
+    def _set_counts(self) -> None:
+        it = self._interp
+        self.max_error, self.n_solves = it.max_error, it.n_solves
+        self.pieces = it.coeffs
+        self.n_exact = it.n_exact
 
     def __call__(self, t: float):
         """``(K_A, K_D)`` at time ``t`` [s] (the horizon ``[t, t + T]``)."""

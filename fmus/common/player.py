@@ -33,7 +33,11 @@ few microseconds and is exact to that tolerance; it is *not* a coarse table.
 """
 from __future__ import annotations
 
+import collections
+import hashlib
 import math
+import sys
+from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 import attrs
@@ -185,13 +189,15 @@ class PlayerCore:
         self.gain_map: Optional[GainMap] = None
         self.schedule_map: Optional[ScheduleGainMap] = None
         if self.mode == "scheduled":
+            schedule_id = None  # a schedule given as a callable has no name: its map is not cached
             if transition is not None:
                 schedule, breakpoints = transition_schedule(transition)
+                schedule_id = f"{type(transition).__name__}{attrs.astuple(transition)!r}"
             if schedule is None:
                 raise ParameterError("schedule", None, "solver = 2 (scheduled horizon) needs the "
                                      "transition's schedule alpha(t)", kind="argument")
             self.schedule = schedule
-            self.schedule_map = ScheduleGainMap(self.game, schedule, breakpoints, tol=tol)
+            self.schedule_map = ScheduleGainMap(self.game, schedule, breakpoints, tol=tol, schedule_id=schedule_id)
         else:
             if self.mode == "infinite":
                 _check_detectable(self.game)
@@ -230,7 +236,9 @@ class PlayerCore:
         authority (11 alphas in [0, 1]) or, with the scheduled horizon, over the schedule (its
         constant ends and 41 times across the map). Cached per step size."""
         h = float(h)
-        loop = self._loops.get(h)
+        the_map = self.schedule_map if self.schedule_map is not None else self.gain_map
+        shared = None if the_map.key is None else (the_map.key, _SAMPLED_DIGEST, h)  # the same game elsewhere
+        loop = self._loops.get(h) or (None if shared is None else _LOOPS.get(shared))
         if loop is None:
             game = self.game
             B = np.hstack((game.B_A, game.B_D))
@@ -241,13 +249,27 @@ class PlayerCore:
                 sm = self.schedule_map
                 times = [sm.t_lo - 1.0, *np.linspace(sm.t_lo, sm.t_hi, 41), sm.t_hi + 1.0]
                 points = [(f"t = {t:.4g} s", stack(sm(t))) for t in times]
-            loop = self._loops[h] = check_loop(game.A, B, points, h)
+            loop = check_loop(game.A, B, points, h)
+            if shared is not None:
+                _LOOPS[shared] = loop
+                while len(_LOOPS) > 256:
+                    _LOOPS.popitem(last=False)
+        self._loops[h] = loop
         return loop
 
     def torque_of_error(self, t: float, e: np.ndarray, alpha: float, gain: Optional[np.ndarray] = None) -> float:
         """:meth:`torque` of the tracking error ``e = x - x_ref`` (a float64 array of 6);
         ``gain``, if given, is this player's gain at ``(t, alpha)`` already evaluated."""
         return -float((self.gain(t, alpha) if gain is None else gain) @ e)
+
+
+#: the sampled loops checked in this process, per (gain map key, step): each run of a driver and
+#: both players of a run play the same game (on ``sys``, like the gain maps: shared by the
+#: players' private copies of this module)
+_LOOPS: "collections.OrderedDict[tuple, SampledLoop]" = sys.__dict__.setdefault(
+    "_takeover_sampled_loops", collections.OrderedDict())
+#: the check's own code: a loop checked by another version of it is never reused
+_SAMPLED_DIGEST = hashlib.sha256(Path(__file__).with_name("sampled.py").read_bytes()).digest()
 
 
 def _undetected_modes(A: np.ndarray, Q: np.ndarray):

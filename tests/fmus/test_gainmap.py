@@ -92,6 +92,36 @@ def step_schedule(s):
     return 1.0 if 3.0 <= s else 0.0
 
 
+def test_schedule_gain_map_cache_is_keyed_by_the_game_and_the_schedules_name():
+    """A scheduled map with a name for its schedule (the players give their transition's
+    parameters) is cached like the frozen ones: the second of the same game and name is the
+    first's, the same numbers to the bit before, inside and after the window; another name
+    (t_E moved), another game or no name at all builds its own. Through the players: the
+    DriverPlayer's core reuses the AdasPlayer's map of the same run."""
+    from fmus.common import gainmap as game_module
+    from fmus.common.player import PlayerCore, PlayerParams
+    from fmus.common.transition import TransitionParams
+
+    game_module._GAIN_MAPS.clear()
+    game = Game(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 1.0, T)
+    first = ScheduleGainMap(game, step_schedule, (3.0,), schedule_id="step at 3")
+    again = ScheduleGainMap(Game(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 1.0, T), step_schedule, (3.0,), schedule_id="step at 3")
+    assert (first.from_cache, again.from_cache) == (False, True) and again.n_solves == first.n_solves
+    for t in np.linspace(first.t_lo - 0.5, first.t_hi + 0.5, 41):
+        for k1, k2 in zip(first(t), again(t)):
+            assert np.array_equal(k1, k2), t
+    assert not ScheduleGainMap(game, step_schedule, (3.0,), schedule_id="another").from_cache
+    assert not ScheduleGainMap(game, step_schedule, (3.0,)).from_cache  # a callable without a name
+    assert not ScheduleGainMap(Game(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 2.0, T), step_schedule, (3.0,),
+                               schedule_id="step at 3").from_cache
+    params, linear = PlayerParams(solver=2), TransitionParams(strategy=1)
+    adas, driver = PlayerCore("A", params, transition=linear), PlayerCore("D", params, transition=linear)
+    assert (adas.schedule_map.from_cache, driver.schedule_map.from_cache) == (False, True)
+    other = PlayerCore("D", params, transition=TransitionParams(strategy=1, t_E=7.0))
+    assert not other.schedule_map.from_cache
+    assert not np.allclose(other.schedule_map(6.0)[1], driver.schedule_map(6.0)[1])
+
+
 def test_schedule_gain_map_step_transition():
     """A jump of alpha inside the horizon: the gains anticipate the takeover."""
     game = Game(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 1.0, T)

@@ -128,3 +128,12 @@ def test_the_paper_drivers_and_a_mild_one_are_not_flagged():
     sampled at 10 ms, over all of the authority."""
     for params in (PlayerParams(), PlayerParams(R_D=20.0)):
         assert PlayerCore("D", params).sampled_loop(0.01).stable
+
+
+def test_the_check_is_made_once_per_game_and_step():
+    """Both players of a run, and every run of a driver, play the same game: the second core
+    reuses the first's check (the same object); another step is checked anew."""
+    first = PlayerCore("A", PlayerParams(R_D=7.0)).sampled_loop(0.01)
+    other = PlayerCore("D", PlayerParams(R_D=7.0))
+    assert other.sampled_loop(0.01) is first
+    assert other.sampled_loop(0.005) is not first and other.sampled_loop(0.005).h == 0.005
