@@ -123,9 +123,20 @@ def test_the_players_warn_in_our_master_and_in_fmpy_with_logging_on(runner, buil
         assert len(warned) == (1 if logging_on else 0), messages
 
 
-def test_the_paper_drivers_and_a_mild_one_are_not_flagged():
-    """The default game and a light-handed driver (R_D = 20) on the paper's vehicle: stable
-    sampled at 10 ms, over all of the authority."""
+def test_the_panel_the_defaults_and_a_mild_driver_are_not_flagged(fmus_built):
+    """The study's ten panel drivers on the system (radius 0.985-0.988), the default game and a
+    light-handed driver (R_D = 20): stable sampled at 10 ms over all of the authority."""
+    from takeover.engine.reference import Algorithm1, component_values
+    from takeover.engine.system import load_system
+    from takeover.study.sweep import Sweep
+
+    system, seen = load_system(), set()
+    for spec in Sweep(strategies=("step",), maneuvers=("LC",)).runs():
+        if spec.driver not in seen:
+            seen.add(spec.driver)
+            loop = Algorithm1(component_values(system, spec.overrides)).driver.sampled_loop(0.01)
+            assert loop.stable and loop.radius < 0.99, (spec.driver, loop)
+    assert len(seen) == 10
     for params in (PlayerParams(), PlayerParams(R_D=20.0)):
         assert PlayerCore("D", params).sampled_loop(0.01).stable
 
