@@ -96,7 +96,8 @@ FIELDS = {
     "noise_tc": (0.0, "s", "motor noise: correlation time of the Ornstein-Uhlenbeck noise (0: white)",
                  _in(0.0, 60.0, "s"), "Real"),
     "noise_seed": (0, None, "motor noise: seed of the reproducible generator", _seed, "Integer"),
-    "T_max": (1000.0, "N.m", "the most torque the driver applies (saturation); the default never binds",
+    "T_max": (1000.0, "N.m", "the most torque the driver applies (saturation); the default binds only where "
+                          "the communication step samples the steering loop unstably (a warning says so)",
               _positive_to(1.0e4, "N.m"), "Real"),
 }
 
