@@ -72,6 +72,10 @@ def cmd_sweep(args) -> int:
     failed = [r for r in outcome.table if not r.get("ok", True)]
     for r in failed[:5]:
         print(f"  failed {r['maneuver']} {r['strategy']} {r['driver']}: {r['failure']}", file=sys.stderr)
+    warned = [r for r in outcome.table if r.get("warning")]
+    if warned:  # runs that finished, but not as the game (e.g. a loop the step samples unstably)
+        print(f"{len(warned)} of the runs with a warning (column 'warning' of the table), e.g. {warned[0]['maneuver']} "
+              f"{warned[0]['strategy']} {warned[0]['driver']}: {warned[0]['warning'].split(' | ')[0]}", file=sys.stderr)
     for key, msg in outcome.errors[:5]:
         print(f"  lost {key}: {msg}", file=sys.stderr)
     return 1 if (failed or outcome.errors) else 0

@@ -21,6 +21,27 @@ def test_run_writes_results(tmp_path, fmus_built, maneuver, strategy):
     assert summary["parameters"]["Track"]["maneuver"] == {"LC": 0, "DLC": 1}[maneuver]
 
 
+def test_a_run_and_a_sweep_say_when_the_step_samples_the_loop_unstably(tmp_path, fmus_built):
+    """A strong arm on the wheel's rate (tests/fmus/test_sampled.py): the run completes (exit 0)
+    and says so on stderr, once per player, as does results.json; a sweep over R_D counts its
+    warned runs on stderr and leaves the light arm's row without one."""
+    stiff = ("--set", "Q_D_delta_dot=50", "--set", "R_D=0.3")
+    p = run_cli("run", *stiff, "--out", tmp_path / "run")
+    assert p.returncode == 0, p.stderr
+    warned = [line for line in p.stderr.splitlines() if line.startswith("takeover: warning: ")]
+    assert [w.split(": ")[2] for w in warned] == ["AdasPlayer", "DriverPlayer"], p.stderr
+    assert all("6.34 ms or less" in w for w in warned)
+    summary = json.loads((tmp_path / "run" / "results.json").read_text())
+    assert summary["status"] == "ok" and len(summary["warnings"]) == 2
+    p = run_cli("sweep", "--out", tmp_path / "sweep", "--strategy", "step", "--maneuver", "LC", "--driver", "d03",
+                "--grid", "Q_D_delta_dot=50", "--grid", "R_D=0.3,1", "--workers", "1", "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert "1 of the runs with a warning (column 'warning' of the table)" in p.stderr, p.stderr
+    from takeover.study.sweep import read_table
+    rows = {r["R_D"]: r for r in read_table(tmp_path / "sweep" / "table.csv")}
+    assert "is unstable" in rows[0.3]["warning"] and rows[1.0]["warning"] == ""
+
+
 @pytest.mark.parametrize("args,message", [
     (["run", "--set", "Vehicle.mass=1"], "Vehicle has no parameter 'mass'"),
     (["run", "--set", "Car.M=1"], "unknown component 'Car'"),
