@@ -106,7 +106,7 @@ class PlayerSlave(Slave):
         self.clock = TickClock(0.0)
         self._cached = None  # the outputs for the current inputs and time, once computed
         self._cached_at = -1.0  # ... at this input generation
-        self._loop_h = None  # the step size the sampled loop was last checked for
+        self._loop_h = None  # the longest step the sampled loop was checked for
 
     # ------------------------------------------------------------------ FMI side
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
@@ -161,17 +161,23 @@ class PlayerSlave(Slave):
         # cached outputs (see _fresh) were computed from these inputs, which checked them
         if self._cached is None or self._cached_at != self._fmi_view[-1]:
             self._inputs()  # a bad input fails the step, naming it
-        if self._loop_h is None or abs(h - self._loop_h) > 1e-6 * self._loop_h:  # the first step, or a
-            self._loop_h = h  # new step size (not one that a host's time arithmetic moved by an ulp)
-            self._check_sampled_loop(h)
+        if self._loop_h is None or h > 1.1 * self._loop_h:  # the first step, or one 10 % longer than
+            self._loop_h = h  # any checked (a shorter step samples the loop no worse, and a host that
+            self._check_sampled_loop(h)  # varies its steps is not checked at each of them)
         self.clock.advance(t, h)
         self._cached = None
 
     def _check_sampled_loop(self, h: float) -> None:
-        """A warning (once per step size) where the steering loop of this game, sampled every
-        ``h`` as the co-simulation runs it, is unstable although the game's continuous loop is
-        not (:mod:`fmus.common.sampled`): the run still steps, but is not the game's."""
-        loop = self.core.sampled_loop(h)
+        """A warning (at the first step and at a step 10 % longer than any checked) where the
+        steering loop of this game, sampled every ``h`` as the co-simulation runs it, is unstable
+        although the game's continuous loop is not (:mod:`fmus.common.sampled`): the run still
+        steps, but is not the game's."""
+        try:
+            loop = self.core.sampled_loop(h)
+        except Exception as e:  # the check must not stop a run it only comments on
+            self.log(f"{self.instance_name}: the steering loop sampled every {h * 1e3:.4g} ms could not be "
+                     f"checked ({type(e).__name__}: {e})", Fmi2Status.warning)
+            return
         if not loop.stable:
             self.log(f"{self.instance_name}: sampled every {h * 1e3:.4g} ms, the steering loop "
                      f"with this game's gains is unstable (spectral radius {loop.radius:.4g} at {loop.where}; "

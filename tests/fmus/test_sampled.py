@@ -148,3 +148,27 @@ def test_the_check_is_made_once_per_game_and_step():
     other = PlayerCore("D", PlayerParams(R_D=7.0))
     assert other.sampled_loop(0.01) is first
     assert other.sampled_loop(0.005) is not first and other.sampled_loop(0.005).h == 0.005
+
+
+def test_a_host_that_varies_its_step_is_warned_at_each_step_10_percent_longer(built_fmus):
+    """The DriverPlayer in a host that changes its step (fmpy's FMU2Slave, logging on): warned at
+    its first step (10 ms), not at a step up to 10 % longer (10.5 ms) nor at shorter ones, again
+    at 20 ms (its own step and radius named); each step fmi2OK. At 4 ms and below, the loop is
+    stable and there is no warning."""
+    from harness import open_fmu
+
+    def warnings_for(steps):
+        fmu = open_fmu(built_fmus["DriverPlayer"], "DriverPlayer")
+        try:
+            fmu.initialize(**STIFF)
+            t = 0.0
+            for h in steps:
+                fmu.slave.doStep(t, h)  # raises on a status other than fmi2OK / fmi2Warning
+                t += h
+            return [m for s, m in fmu.log if s == "warning"]
+        finally:
+            fmu.close()
+
+    warned = warnings_for([0.01, 0.0105, 0.005, 0.01, 0.02, 0.02])
+    assert [w.split("sampled every ")[1].split(" ms")[0] for w in warned] == ["10", "20"], warned
+    assert warnings_for([0.004, 0.002, 0.004]) == []
