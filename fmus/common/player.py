@@ -192,7 +192,7 @@ class PlayerCore:
             schedule_id = None  # a schedule given as a callable has no name: its map is not cached
             if transition is not None:
                 schedule, breakpoints = transition_schedule(transition)
-                schedule_id = f"{type(transition).__name__}{attrs.astuple(transition)!r}"
+                schedule_id = f"{type(transition).__name__}{attrs.astuple(transition)!r}|{_TRANSITION_DIGEST.hex()}"
             if schedule is None:
                 raise ParameterError("schedule", None, "solver = 2 (scheduled horizon) needs the "
                                      "transition's schedule alpha(t)", kind="argument")
@@ -270,6 +270,9 @@ _LOOPS: "collections.OrderedDict[tuple, SampledLoop]" = sys.__dict__.setdefault(
     "_takeover_sampled_loops", collections.OrderedDict())
 #: the check's own code: a loop checked by another version of it is never reused
 _SAMPLED_DIGEST = hashlib.sha256(Path(__file__).with_name("sampled.py").read_bytes()).digest()
+#: the transitions' code, part of a scheduled map's name: a map of another version's schedule is
+#: never reused
+_TRANSITION_DIGEST = hashlib.sha256(Path(__file__).with_name("transition.py").read_bytes()).digest()
 
 
 def _undetected_modes(A: np.ndarray, Q: np.ndarray):
