@@ -29,6 +29,9 @@ __all__ = ["GainMap", "ScheduleGainMap", "MAP_TOL", "BUILD_RTOL", "SCHEDULE_RTOL
 
 #: the maps' verified interpolation tolerance (relative, per player)
 MAP_TOL = 1e-8
+#: a piece whose error is below this times the tolerance is a near miss: it gets the few more
+#: nodes its convergence predicts, not three times as many (:class:`_Piecewise`)
+NEAR_MISS = 100.0
 #: the DOP853 tolerance of the solves a map is built and verified on (the reference for
 #: exact gains stays :data:`fmus.common.riccati.REFERENCE_RTOL`, 1e-12)
 BUILD_RTOL = 1e-10
@@ -90,7 +93,11 @@ class _Piecewise:
     first-kind grid (which holds the ``m`` nodes as every third point) that lie next to the
     extrema of the leading error term ``T_m`` (``|T_m| = cos(pi/6)`` at every one of them), a
     spread subset of ``max(n_check, m / 2)`` of the ``2 m`` including the two nearest the ends.
-    Accepted when below ``tol``; else refined (m -> 3m: the fresh points solved so far are
+    Accepted when below ``tol``; a plain piece that misses it by less than :data:`NEAR_MISS`
+    at its first level gets, once, the level that geometric convergence predicts for a hundredth
+    of ``tol`` (from its error and that of the interpolant through every third of its nodes) on
+    fresh nodes, checked at the solves it has, where that is cheaper than the nested level; else
+    refined (m -> 3m: the fresh points solved so far are
     nodes of the finer level) while the measured errors predict success (geometric convergence
     ``err(3m) ~ err(m) (err(m) / err(m/3))^3``, or ``err(m0) < 1e-3`` at the first level), else
     replaced by an ``alternatives(a, b, kind)`` kind not yet tried on it, else bisected. A piece
@@ -111,8 +118,8 @@ class _Piecewise:
         alternatives = alternatives or (lambda a, b, kind: ())
         knots = [lo, *sorted(x for x in breaks if lo < x < hi), hi]
 
-        def fresh(a, b, kind, tried, inherited=None):
-            return {"a": a, "b": b, "kind": kind, "m": m0, "vals": None, "known": np.zeros(3 * m0, bool),
+        def fresh(a, b, kind, tried, inherited=None, m=m0):
+            return {"a": a, "b": b, "kind": kind, "m": m, "vals": None, "known": np.zeros(3 * m, bool),
                     "tried": tried, "previous": None, "inherited": inherited}
 
         def solved(p):  # a plain piece's exact values so far: (x, values), its inherited ones included
@@ -152,16 +159,35 @@ class _Piecewise:
                 p["vals"][need] = out
                 p["known"] |= need
                 vals = p["vals"]
+
+                def check_error(c):  # the interpolant's error at the piece's check points
+                    e = float(np.max(err(_cheb_eval(c, _cheb_points(3 * m)[check]), vals[check], kind)))
+                    if p["inherited"] is not None:
+                        x, v = p["inherited"]
+                        e = max(e, float(np.max(err(_cheb_eval(c, (2.0 * x - a - b) / (b - a)), v, kind))))
+                    return e
+
                 c = _cheb_coeffs(vals[nodes])
-                e = float(np.max(err(_cheb_eval(c, _cheb_points(3 * m)[check]), vals[check], kind)))
-                if p["inherited"] is not None:
-                    x, v = p["inherited"]
-                    e = max(e, float(np.max(err(_cheb_eval(c, (2.0 * x - a - b) / (b - a)), v, kind))))
+                e = check_error(c)
                 if e < tol:
                     done.append((a, b, kind, c))
                     self.max_error = max(self.max_error, e)
                     continue
                 previous = p["previous"]
+                if (kind == "plain" and previous is None and not p.get("near") and e < NEAR_MISS * tol
+                        and m % 3 == 0 and m < m_max):
+                    # a near miss: the level that geometric convergence predicts for a hundredth of tol,
+                    # from this level's error and that of the interpolant through every third of its
+                    # nodes (the level below, at the same points), on fresh nodes and checked at this
+                    # level's solves, where that is cheaper than the nested level (2m new nodes and
+                    # its own fresh checks): a few nodes more, not 3m
+                    e_low = check_error(_cheb_coeffs(vals[np.arange(3 * m) % 9 == 4]))
+                    if e_low > e:
+                        level = m + max(2, math.ceil(math.log(e / (0.01 * tol)) * (m - m // 3) / math.log(e_low / e)))
+                        nested = 2 * m + (last_checks if 3 * m == m_max and last_checks else max(n_check, 3 * m // 2))
+                        if level + 2 < nested:
+                            nxt.append({**fresh(a, b, kind, p["tried"], solved(p), level), "near": True})
+                            continue
                 promising = e < 1e-3 if previous is None else e * min(1.0, e / previous) ** 3 < 0.1 * tol
                 if 3 * m <= m_max and promising:  # the 3m grid's points are every third of the 9m grid
                     known = np.zeros(9 * m, bool)

@@ -158,6 +158,27 @@ def test_piecewise_interpolant_of_a_boundary_layer_is_within_its_tolerance():
     assert np.abs(approx - f(x)).max() <= 1e-8  # measured 1.3e-13 (384 solves, 6 pieces)
 
 
+def test_a_near_miss_gets_a_few_more_nodes_and_is_within_its_tolerance():
+    """A piece just missing its tolerance at 27 nodes (a Runge function with poles at +-2.5i on
+    [-4, 4]: 27 nodes are about 1e-7 off) gets the level its convergence predicts (35 fresh
+    nodes, checked at the 27-level's solves), not the nested 81: 77 solves instead of 121. The
+    interpolant is within its tolerance everywhere (2001 points; measured 1.1e-9)."""
+    from fmus.common.gainmap import _Piecewise
+
+    def f(x):
+        return np.stack((1.0 / (1.0 + (x / 2.5) ** 2), np.cos(3.0 * x)), axis=1)
+
+    def solve(requests):
+        return [f(a + (b - a) * 0.5 * (u + 1.0)) for _, a, b, u in requests]
+
+    err = lambda approx, exact, kind: np.abs(approx - exact).max(axis=1)
+    it = _Piecewise(solve, -4.0, 4.0, err, 1e-8, m0=27, m_max=81)
+    assert len(it.coeffs) == 1 and 27 < len(it.coeffs[0]) < 40 and it.n_solves < 90
+    x = np.linspace(-4.0, 4.0, 2001)
+    approx = np.array([it.basis(0, it.plain_u(0, v)) @ it.coeffs[0] for v in x])
+    assert np.abs(approx - f(x)).max() <= 1e-8
+
+
 def test_infinite_map_where_one_player_alone_cannot_stabilise():
     """The driver weights the heading but not the lateral position: alone (alpha = 1) it
     leaves y's integrator undetectable, and the ADAS's normalised gain grows like
