@@ -10,6 +10,7 @@ with the independent reference instead). Results: ``.mutation/<name>.sqlite`` an
 
     .venv/bin/python build/mutation.py                 # the cores (vehicle, data, transition, track)
     .venv/bin/python build/mutation.py --riccati       # fmus/common/riccati.py (RICCATI_TESTS)
+    .venv/bin/python build/mutation.py --sampled       # fmus/common/sampled.py (SAMPLED_TESTS)
     .venv/bin/python build/mutation.py --report-only   # the reports of finished sessions
     .venv/bin/python build/mutation.py --resume        # go on with the pending mutants
     .venv/bin/python build/mutation.py --rerun-survivors  # new tests/ into the copy, survivors again
@@ -61,9 +62,13 @@ EXCLUDED_OPERATORS = [
 RICCATI_TESTS = ["tests/fmus/test_riccati_core.py", "tests/fmus/test_riccati.py",
                  "--deselect", "tests/fmus/test_riccati.py::test_coupled_random_weights_match_pydiffgame"
                  ] + FAST_TESTS[4:]
+#: the sampled loop's check: its own tests (those that need built FMUs skip) and the vehicle's,
+#: whose exact hold it holds
+SAMPLED_TESTS = ["tests/fmus/test_sampled.py", "tests/fmus/test_vehicle.py"]
 SESSIONS = {
     "cores": (CORES, FAST_TESTS),
     "riccati": (["fmus/common/riccati.py"], RICCATI_TESTS),
+    "sampled": (["fmus/common/sampled.py"], SAMPLED_TESTS),
 }
 
 
@@ -253,12 +258,13 @@ def main(argv=None) -> int:
         return 0
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--riccati", action="store_true", help="mutate fmus/common/riccati.py instead of the cores")
+    ap.add_argument("--sampled", action="store_true", help="mutate fmus/common/sampled.py instead of the cores")
     ap.add_argument("--report-only", action="store_true")
     ap.add_argument("--resume", action="store_true", help="run the pending mutants of the last session")
     ap.add_argument("--rerun-survivors", action="store_true",
                     help="copy tests/ into the tree again and run the surviving mutants with them")
     args = ap.parse_args(argv)
-    name = "riccati" if args.riccati else "cores"
+    name = "riccati" if args.riccati else "sampled" if args.sampled else "cores"
     WORK.mkdir(exist_ok=True)
     env = {**os.environ, "TAKEOVER_TEST_CORES_ONLY": "1"}
     cr = str(VENV_BIN / "cosmic-ray")

@@ -62,28 +62,27 @@ def test_a_slowly_growing_continuous_loop_is_not_flagged():
     assert check_loop(np.zeros((1, 1)), np.ones((1, 1)), [("0", np.zeros((1, 1)))], 0.01).stable
 
 
-def _runs(overrides, steps):
+def _runs(system, overrides, steps):
     from takeover.engine.reference import Algorithm1, component_values
-    from takeover.engine.system import load_system
 
-    alg = Algorithm1(component_values(load_system(), overrides))
+    alg = Algorithm1(component_values(system, overrides))
     return alg, {h: alg.simulate(int(round(10.0 / h)), h) for h in steps}
 
 
-def test_the_check_is_the_run_on_both_sides_of_its_step(fmus_built):
+def test_the_check_is_the_run_on_both_sides_of_its_step(system_descriptions):
     """The stiff driver (STIFF) on the paper's system: the check finds the loop unstable at
     10 ms where the driver has full authority (alpha = 1), stable from 6.34 ms down. The
     model's own runs (Algorithm 1 in process) agree on both sides: 10 % above that step the
     driver's torque is at its saturation T_max (1000 N m) after t_E; 10 % below it, the run is
     the one of a 1 ms step (torque peak 10.4 against 10.2 N m; 2.6 N m from 0.1 s after t_E).
     The default driver's loop is stable at 10 ms, its torque small."""
-    alg, _ = _runs(STIFF, [])
+    alg, _ = _runs(system_descriptions, STIFF, [])
     loop = alg.driver.sampled_loop(0.01)
     assert not loop.stable and loop.where == "alpha = 1" and 300 < loop.rate < 350
     assert loop == alg.adas.sampled_loop(0.01)  # both players play the same game
     h = loop.h_stable
     assert 0.006 < h < 0.007
-    _, runs = _runs(STIFF, [1.1 * h, 0.9 * h, 0.001])
+    _, runs = _runs(system_descriptions, STIFF, [1.1 * h, 0.9 * h, 0.001])
     t_max, t_E = alg.human.T_max, alg.transition.t_E
     above, below, fine = (np.abs(runs[k]["DriverPlayer.T_D"]) for k in (1.1 * h, 0.9 * h, 0.001))
     after = [runs[k]["time"] > t_E + 0.1 for k in (1.1 * h, 0.9 * h, 0.001)]
@@ -93,7 +92,7 @@ def test_the_check_is_the_run_on_both_sides_of_its_step(fmus_built):
     # authority, 9.0 and 7.3 N m) the largest torque to 0.2 N m (2.6 N m)
     assert below.max() < 0.02 * t_max and abs(below.max() - fine.max()) < 0.02 * fine.max()
     assert below[after[1]].max() < 3.0 and abs(below[after[1]].max() - fine[after[2]].max()) < 0.2
-    default, runs = _runs({}, [0.01])
+    default, runs = _runs(system_descriptions, {}, [0.01])
     assert default.driver.sampled_loop(0.01).stable
     assert np.abs(runs[0.01]["DriverPlayer.T_D"]).max() < 0.02 * t_max
 
@@ -123,14 +122,13 @@ def test_the_players_warn_in_our_master_and_in_fmpy_with_logging_on(runner, buil
         assert len(warned) == (1 if logging_on else 0), messages
 
 
-def test_the_panel_the_defaults_and_a_mild_driver_are_not_flagged(fmus_built):
+def test_the_panel_the_defaults_and_a_mild_driver_are_not_flagged(system_descriptions):
     """The study's ten panel drivers on the system (radius 0.985-0.988), the default game and a
     light-handed driver (R_D = 20): stable sampled at 10 ms over all of the authority."""
     from takeover.engine.reference import Algorithm1, component_values
-    from takeover.engine.system import load_system
     from takeover.study.sweep import Sweep
 
-    system, seen = load_system(), set()
+    system, seen = system_descriptions, set()
     for spec in Sweep(strategies=("step",), maneuvers=("LC",)).runs():
         if spec.driver not in seen:
             seen.add(spec.driver)
