@@ -27,6 +27,9 @@ __all__ = ["zoh_matrices", "loop_radius", "check_loop", "SampledLoop", "EXTRA_RA
 #: integrators that no weight sees keep an eigenvalue of 1 in both) by more than this rate
 #: [1/s]: e^1 over a 10 s run; the loops sampling destabilises grow at tens of 1/s
 EXTRA_RATE = 0.1
+#: the most halvings of the search for the longest stable step (it stops at 0.1 % of the step
+#: found: 10 halvings where that step is about h, 17 where it is h / 100)
+BISECTIONS = 60
 
 
 def zoh_matrices(A, B, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -80,8 +83,9 @@ class SampledLoop(NamedTuple):
 def check_loop(A, B, gains: Iterable[tuple[str, np.ndarray]], h: float) -> SampledLoop:
     """The loops ``u = -K x`` of ``gains`` (``(label, K)`` pairs, ``K`` (m, n) for ``B`` (n, m))
     sampled every ``h`` [s]: the least stable of them (the largest radius over ``max(1, growth)``)
-    and, if it is unstable, the longest step that samples it stably (by bisection, to 0.1 %;
-    the sampled loop tends to the continuous one as the step goes to 0)."""
+    and, if it is unstable, the longest step that samples it stably (by bisection, to 0.1 %, at
+    most :data:`BISECTIONS` halvings; the sampled loop tends to the continuous one as the step
+    goes to 0)."""
     if not (math.isfinite(h) and h > 0):
         raise ValueError(f"the communication step h = {h!r} must be a finite number > 0 s")
     worst = None
@@ -95,7 +99,9 @@ def check_loop(A, B, gains: Iterable[tuple[str, np.ndarray]], h: float) -> Sampl
     h_stable = h
     if _unstable(radius, growth, h):
         lo, hi = 0.0, h
-        while hi - lo > 1e-3 * hi:
+        for _ in range(BISECTIONS):  # to 0.1 % of the step found, in a bounded number of halvings
+            if hi - lo <= 1e-3 * hi:
+                break
             mid = 0.5 * (lo + hi)
             if _unstable(*loop_radius(A, B, K, mid)[:2], mid):
                 hi = mid
