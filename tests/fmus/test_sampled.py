@@ -53,6 +53,32 @@ def test_a_first_order_loop_is_flagged_from_its_analytic_step_on():
         check_loop(A, B, loops, 0.0)
 
 
+def test_the_least_stable_of_many_first_order_loops_is_the_one_reported():
+    """Random first-order loops xdot = a x + u, u = -k x (a in [-2, 1], k in [-300, 500]),
+    shuffled: check_loop reports the one with the largest |z| / max(1, e^((a - k) h)), z =
+    e^(a h) - k (e^(a h) - 1) / a, written out here; of equal ones the first; its flag is
+    |z| > max(1, e^((a - k) h)) e^(EXTRA_RATE h). Among them loops that grow faster sampled than
+    0 but slower than continuous (k < a), which are not flagged."""
+    rng = np.random.default_rng(8)
+    h = 0.01
+    for trial in range(40):
+        a = float(rng.uniform(-2.0, 1.0))
+        ks = rng.uniform(-300.0, 500.0, 6)
+        z = np.abs(np.exp(a * h) - ks * (np.exp(a * h) - 1.0) / a)
+        growth = np.exp((a - ks) * h)
+        ratio = z / np.maximum(1.0, growth)
+        loop = check_loop(np.array([[a]]), np.array([[1.0]]), [(f"k{i}", np.array([[k]])) for i, k in enumerate(ks)], h)
+        i = int(np.argmax(ratio))
+        assert loop.where == f"k{i}", (trial, a, ks, ratio)
+        assert abs(loop.radius - z[i]) < 1e-9 * z[i] and abs(loop.growth - growth[i]) < 1e-9 * growth[i]
+        assert loop.stable == (z[i] <= max(1.0, growth[i]) * math.exp(EXTRA_RATE * h)), (trial, a, ks[i])
+    twice = [("first", np.array([[400.0]])), ("second", np.array([[400.0]]))]
+    assert check_loop(np.array([[-1.0]]), np.array([[1.0]]), twice, h).where == "first"
+    for bad in (0.0, -0.01, math.nan, math.inf):
+        with pytest.raises(ValueError, match="must be a finite number > 0 s"):
+            check_loop(np.array([[-1.0]]), np.array([[1.0]]), twice, bad)
+
+
 def test_a_slowly_growing_continuous_loop_is_not_flagged():
     """A finite-horizon loop may grow by itself (here xdot = 0.5 x + u, u = -0.2 x: e^(0.3 t));
     sampled, it grows as fast to first order: not the sampling's doing, not flagged. The
