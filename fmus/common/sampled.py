@@ -9,8 +9,8 @@ discrete one
 with ``B K = B_A K_A + B_D K_D``, both players' gains together. The game's gains are those of the
 continuous loop ``A - B K``. A gain whose closed loop is fast against ``1 / h`` (a strong player:
 a small ``R``) can make the sampled loop unstable although the continuous one is stable: the
-run then oscillates at the step's rate, the driver's torque at its saturation, and is no longer
-the game's. :func:`check_loop` finds that, and the longest step that samples the loop stably.
+players' torques then grow from step to step (the driver's up to its saturation), and the run
+is no longer the game's. :func:`check_loop` finds that, and the longest step that samples the loop stably.
 """
 from __future__ import annotations
 
