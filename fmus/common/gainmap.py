@@ -118,9 +118,9 @@ class _Piecewise:
         alternatives = alternatives or (lambda a, b, kind: ())
         knots = [lo, *sorted(x for x in breaks if lo < x < hi), hi]
 
-        def fresh(a, b, kind, tried, inherited=None, m=m0):
+        def fresh(a, b, kind, tried, inherited=None, m=m0, near=False):
             return {"a": a, "b": b, "kind": kind, "m": m, "vals": None, "known": np.zeros(3 * m, bool),
-                    "tried": tried, "previous": None, "inherited": inherited}
+                    "tried": tried, "previous": None, "inherited": inherited, "near": near}
 
         def solved(p):  # a plain piece's exact values so far: (x, values), its inherited ones included
             x = p["a"] + (p["b"] - p["a"]) * 0.5 * (_cheb_points(3 * p["m"])[p["known"]] + 1.0)
@@ -174,7 +174,7 @@ class _Piecewise:
                     self.max_error = max(self.max_error, e)
                     continue
                 previous = p["previous"]
-                if (kind == "plain" and previous is None and not p.get("near") and e < NEAR_MISS * tol
+                if (kind == "plain" and previous is None and not p["near"] and e < NEAR_MISS * tol
                         and m % 3 == 0 and m < m_max):
                     # a near miss: the level that geometric convergence predicts for a hundredth of tol,
                     # from this level's error and that of the interpolant through every third of its
@@ -184,9 +184,9 @@ class _Piecewise:
                     e_low = check_error(_cheb_coeffs(vals[np.arange(3 * m) % 9 == 4]))
                     if e_low > e:
                         level = m + max(2, math.ceil(math.log(e / (0.01 * tol)) * (m - m // 3) / math.log(e_low / e)))
-                        nested = 2 * m + (last_checks if 3 * m == m_max and last_checks else max(n_check, 3 * m // 2))
+                        nested = 2 * m + int(_level_points(3 * m, n_check, last_checks if 3 * m == m_max else None)[1].sum())
                         if level + 2 < nested:
-                            nxt.append({**fresh(a, b, kind, p["tried"], solved(p), level), "near": True})
+                            nxt.append(fresh(a, b, kind, p["tried"], solved(p), level, near=True))
                             continue
                 promising = e < 1e-3 if previous is None else e * min(1.0, e / previous) ** 3 < 0.1 * tol
                 if 3 * m <= m_max and promising:  # the 3m grid's points are every third of the 9m grid
@@ -279,6 +279,22 @@ def _normwise_error(d_A: int, floor: float = 0.0, sizes=None):
 _GAIN_MAPS: "collections.OrderedDict[bytes, dict]" = sys.__dict__.setdefault(
     "_takeover_gain_maps", collections.OrderedDict())
 _GAIN_MAPS_MAX = 128
+
+
+def cache_get(cache: "collections.OrderedDict", key):
+    """A process-wide cache's entry for ``key`` (None if absent), made the most recently used."""
+    value = cache.get(key)
+    if value is not None:
+        cache.move_to_end(key)
+    return value
+
+
+def cache_put(cache: "collections.OrderedDict", key, value, size: int = _GAIN_MAPS_MAX) -> None:
+    """Store ``value`` under ``key`` in a process-wide cache, the least recently used entries
+    leaving beyond ``size``."""
+    cache[key] = value
+    while len(cache) > size:
+        cache.popitem(last=False)
 #: the solver's own code: a map built by another version of it is never reused
 _SOLVER_DIGEST = hashlib.sha256(b"".join(
     (Path(__file__).parent / f"{name}.py").read_bytes() for name in ("dop853", "riccati", "game", "gainmap")
@@ -355,7 +371,7 @@ class GainMap:
         self._exact_cache: "collections.OrderedDict[float, tuple]" = collections.OrderedDict()
 
         key = self.key = _gain_map_key(game, mode, tol, rtol)  #: the cache key: the game and the map's settings
-        cached = _GAIN_MAPS.get(key)
+        cached = cache_get(_GAIN_MAPS, key)
         if cached is None:
             plain_err, end_err = _normwise_error(d_A), _normwise_error(d_A, _END_FLOOR)
 
@@ -363,11 +379,8 @@ class GainMap:
                 return (plain_err if kind == "plain" else end_err)(approx, exact, kind)
 
             self._interp = _Piecewise(self._solve_requests, 0.0, 1.0, err, tol, **_LEVELS[mode], alternatives=_end_alternatives if mode == "infinite" else None)
-            _GAIN_MAPS[key] = self._interp.data()
-            while len(_GAIN_MAPS) > _GAIN_MAPS_MAX:
-                _GAIN_MAPS.popitem(last=False)
+            cache_put(_GAIN_MAPS, key, self._interp.data())
         else:
-            _GAIN_MAPS.move_to_end(key)
             self._interp = _Piecewise.from_data(cached)
         self.from_cache = cached is not None  #: built by an earlier instance in this process
         it = self._interp
@@ -462,13 +475,11 @@ class GainMap:
         return (i, T, w ** p, alpha) if end == 1 else (i, T, 1.0 - alpha, w ** p)
 
     def _exact(self, alpha: float):
-        K = self._exact_cache.get(alpha)
+        K = cache_get(self._exact_cache, alpha)
         if K is None:
             K = tuple(np.asarray(k, float).reshape(s) for k, s in
                       zip(self.game.gains(alpha, self.mode), (self._shape_A, self._shape_D)))
-            self._exact_cache[alpha] = K
-            while len(self._exact_cache) > 256:
-                self._exact_cache.popitem(last=False)
+            cache_put(self._exact_cache, alpha, K, 256)
         return K
 
     def __call__(self, alpha: float):
@@ -529,10 +540,9 @@ class ScheduleGainMap:
         # run of that driver, play the same game), else (any callable) it is built every time
         self.key = None if schedule_id is None or frozen is not None else _gain_map_key(
             game, f"scheduled|{schedule_id}|{bps!r}|{floor!r}", tol, rtol)
-        cached = None if self.key is None else _GAIN_MAPS.get(self.key)
+        cached = None if self.key is None else cache_get(_GAIN_MAPS, self.key)
         self.from_cache = cached is not None  #: built by an earlier instance in this process
         if cached is not None:
-            _GAIN_MAPS.move_to_end(self.key)
             self.K_before, self.K_after = np.array(cached["K_before"]), np.array(cached["K_after"])
             self._interp = _Piecewise.from_data(cached["interp"])
             # an exact piece (none for the games tried) is solved at each call, as by the map built
@@ -569,10 +579,8 @@ class ScheduleGainMap:
                                   min_width=1e-6 * (self.t_hi - self.t_lo), breaks=inner, **levels,
                                   last_checks=levels["m_max"] // 6)  # as many as the level below
         if self.key is not None:
-            _GAIN_MAPS[self.key] = {"interp": self._interp.data(), "K_before": np.array(self.K_before),
-                                    "K_after": np.array(self.K_after)}
-            while len(_GAIN_MAPS) > _GAIN_MAPS_MAX:
-                _GAIN_MAPS.popitem(last=False)
+            cache_put(_GAIN_MAPS, self.key, {"interp": self._interp.data(), "K_before": np.array(self.K_before),
+                                        "K_after": np.array(self.K_after)})
         self._set_counts()
 
     def _exact_solver(self, rtol: float, floor: float):

@@ -45,7 +45,7 @@ import numpy as np
 
 from .errors import ParameterError
 from .errors import GameSolverError
-from .gainmap import MAP_TOL, GainMap, ScheduleGainMap
+from .gainmap import MAP_TOL, GainMap, ScheduleGainMap, cache_get, cache_put
 from .game import Game
 from .sampled import SampledLoop, check_loop
 from .vehicle_data import N_STATES, STATE_NAMES, VehicleParams
@@ -238,7 +238,7 @@ class PlayerCore:
         h = float(h)
         the_map = self.schedule_map if self.schedule_map is not None else self.gain_map
         shared = None if the_map.key is None else (the_map.key, _SAMPLED_DIGEST, h)  # the same game elsewhere
-        loop = self._loops.get(h) or (None if shared is None else _LOOPS.get(shared))
+        loop = self._loops.get(h) or (None if shared is None else cache_get(_LOOPS, shared))
         if loop is None:
             game = self.game
             B = np.hstack((game.B_A, game.B_D))
@@ -251,9 +251,7 @@ class PlayerCore:
                 points = [(f"t = {t:.4g} s", stack(sm(t))) for t in times]
             loop = check_loop(game.A, B, points, h)
             if shared is not None:
-                _LOOPS[shared] = loop
-                while len(_LOOPS) > 256:
-                    _LOOPS.popitem(last=False)
+                cache_put(_LOOPS, shared, loop, 256)
         self._loops[h] = loop
         return loop
 

@@ -45,15 +45,16 @@ def zoh_matrices(A, B, h: float) -> tuple[np.ndarray, np.ndarray]:
     return phi[:n, :n].copy(), phi[:n, n:].reshape(B.shape).copy()
 
 
-def loop_radius(A, B, K, h: float) -> tuple[float, float, float]:
+def loop_radius(A, B, K, h: float, hold=None) -> tuple[float, float, float]:
     """``(radius, growth, rate)`` of the loop ``u = -K x`` (``B`` (n, m), ``K`` (m, n)): the
     spectral radius of the loop sampled every ``h``, the continuous loop's growth over one step
-    ``exp(h max Re lambda)`` and its fastest mode ``max |lambda|`` [1/s]."""
+    ``exp(h max Re lambda)`` and its fastest mode ``max |lambda|`` [1/s]. ``hold``: the
+    ``zoh_matrices(A, B, h)`` of the step if known (one for every gain at that step)."""
     A = np.asarray(A, dtype=float)
     n = A.shape[0]
     B = np.asarray(B, dtype=float).reshape(n, -1)
     K = np.asarray(K, dtype=float).reshape(B.shape[1], n)
-    Ad, Bd = zoh_matrices(A, B, h)
+    Ad, Bd = zoh_matrices(A, B, h) if hold is None else hold
     lam = np.linalg.eigvals(A - B @ K)
     radius = float(np.abs(np.linalg.eigvals(Ad - Bd @ K)).max())
     return radius, math.exp(min(h * float(lam.real.max()), 700.0)), float(np.abs(lam).max())
@@ -89,8 +90,9 @@ def check_loop(A, B, gains: Iterable[tuple[str, np.ndarray]], h: float) -> Sampl
     if not (math.isfinite(h) and h > 0):
         raise ValueError(f"the communication step h = {h!r} must be a finite number > 0 s")
     worst = None
+    hold = zoh_matrices(A, np.asarray(B, dtype=float).reshape(np.shape(A)[0], -1), h)
     for label, K in gains:
-        radius, growth, rate = loop_radius(A, B, K, h)
+        radius, growth, rate = loop_radius(A, B, K, h, hold)
         if worst is None or radius / max(1.0, growth) > worst[0] / max(1.0, worst[1]):
             worst = (radius, growth, rate, label, K)
     if worst is None:

@@ -230,7 +230,7 @@ class Runner:
         m.interrupted = None  # handled: the next run starts afresh
         result = RunResult(self.system, algo.name, params, rec, failure, wall, n_steps, step_times,
                            None if pacer is None else pacer.stats(), extra, stage,
-                           tuple(w for s in m.slaves for w in getattr(s, "warnings", ())))
+                           tuple(w for s in m.slaves for w in s.warnings))
         if failure is None:
             result.failure = non_finite_metrics(result)
         return result

@@ -34,7 +34,7 @@ from fmus.common.transition import STRATEGIES
 from ..engine.metrics import TERMS, normalise
 from . import claims as _claims
 from . import profiles as _profiles
-from .sweep import METRIC_COLUMNS, ID_COLUMNS, Store, read_table
+from .sweep import ID_COLUMNS, METRIC_COLUMNS, TAIL_COLUMNS, Store, read_table
 
 MANEUVER_ORDER = ("LC", "DLC")
 #: docs/model.md section 7: the paper's headline figures
@@ -51,7 +51,7 @@ class ReportError(ValueError):
 
 
 def _grid_columns(rows) -> list[str]:
-    skip = set(ID_COLUMNS) | set(METRIC_COLUMNS) | {"ok", "failure", "warning", "wall_s"}
+    skip = set(ID_COLUMNS) | set(METRIC_COLUMNS) | set(TAIL_COLUMNS)
     return [k for k in rows[0] if k not in skip] if rows else []
 
 

@@ -650,7 +650,7 @@ def read_table(path) -> list[dict]:
         for row in csv.DictReader(f):
             out: dict[str, Any] = {}
             for k, v in row.items():
-                if k in ("key", "maneuver", "strategy", "driver", "failure", "warning"):
+                if k in ID_COLUMNS or k in ("failure", "warning"):
                     out[k] = v
                 elif k == "ok":
                     out[k] = v == "True"

@@ -89,10 +89,15 @@ def test_a_slowly_growing_continuous_loop_is_not_flagged():
 
 
 def _runs(system, overrides, steps):
+    """Algorithm 1 in process for ``overrides``, and its 10 s runs at each step of ``steps``."""
     from takeover.engine.reference import Algorithm1, component_values
 
     alg = Algorithm1(component_values(system, overrides))
-    return alg, {h: alg.simulate(int(round(10.0 / h)), h) for h in steps}
+    return alg, _simulate(alg, steps)
+
+
+def _simulate(alg, steps):
+    return {h: alg.simulate(int(round(10.0 / h)), h) for h in steps}
 
 
 def test_the_check_is_the_run_on_both_sides_of_its_step(system_descriptions):
@@ -108,7 +113,7 @@ def test_the_check_is_the_run_on_both_sides_of_its_step(system_descriptions):
     assert loop == alg.adas.sampled_loop(0.01)  # both players play the same game
     h = loop.h_stable
     assert 0.006 < h < 0.007
-    _, runs = _runs(system_descriptions, STIFF, [1.1 * h, 0.9 * h, 0.001])
+    runs = _simulate(alg, [1.1 * h, 0.9 * h, 0.001])
     t_max, t_E = alg.human.T_max, alg.transition.t_E
     above, below, fine = (np.abs(runs[k]["DriverPlayer.T_D"]) for k in (1.1 * h, 0.9 * h, 0.001))
     after = [runs[k]["time"] > t_E + 0.1 for k in (1.1 * h, 0.9 * h, 0.001)]
