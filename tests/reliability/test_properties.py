@@ -5,7 +5,9 @@ with the parameters drawn. The share of finite runs is printed and asserted (all
 by the last test. The one exception is a game without a solution (the infinite horizon with
 the lateral position unweighted by a player: nowhere stabilisable if neither weights it, else
 not at the end where that player has full authority, by the test's own criterion): it may
-fail, with a one-line error naming those weights. Runs never hang (hypothesis deadline per example, pytest-timeout per test).
+fail, with a one-line error naming those weights. Runs never hang (pytest-timeout per draw).
+The draws come from a fixed seed (:class:`Draws`): the same in any run, each draw its own test
+(``test_in_process_runs_finish_finite[draw7]`` reruns one alone).
 Finite is not all: an in-process run whose steering loop the 10 ms step samples stably never
 drives the driver's torque to its saturation; one it samples unstably (a strong player on
 the fast steering modes, about 2 % of such draws; the players warn) is counted and printed.
@@ -15,44 +17,77 @@ the FMUs, fast); a few go through the five FMUs (``takeover.engine.run.Runner``,
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
-from hypothesis import strategies as st
 
 from reliability_tally import tally
 
 VEHICLE = {"M": 1600.0, "Jz": 1800.0, "lf": 0.9, "lr": 1.7, "Cf": 45_000.0, "Cr": 75_000.0, "i_s": 16.0,
            "Js": 0.04, "Cs": 1.1, "Ds": 0.3}
+#: the draws' seed, fixed: draw ``i`` of a test is the same in any run (alone, in the whole
+#: suite, on any machine), and its test id (``draw7``) reruns it alone
+SEED = 2026
 
 
-def _factor(lo=0.5, hi=2.0):
-    return st.floats(lo, hi, allow_nan=False, allow_infinity=False)
+def _count(name: str, default: int) -> int:
+    text = os.environ.get(name, "")
+    if not text:
+        return default
+    if not text.isdigit() or int(text) < 1:
+        raise pytest.UsageError(f"{name}={text!r}: a whole number of draws, 1 or more")
+    return int(text)
 
 
-@st.composite
-def parameters(draw):
+#: draws in process and through the FMUs; more with e.g. ``TAKEOVER_PROPERTY_DRAWS=225``
+N_IN_PROCESS, N_FMU = _count("TAKEOVER_PROPERTY_DRAWS", 25), _count("TAKEOVER_PROPERTY_FMU_DRAWS", 8)
+
+
+class Draws:
+    """Numbers in ranges from a seeded numpy generator, with the ends of each range drawn more
+    often than their share (one time in ten), as a property-testing tool draws them: the ends
+    of the documented ranges are where a model breaks first."""
+
+    def __init__(self, *key: int):
+        self.rng = np.random.default_rng([SEED, *key])
+
+    def real(self, lo: float, hi: float) -> float:
+        u = self.rng.random()
+        return lo if u < 0.05 else hi if u < 0.1 else float(self.rng.uniform(lo, hi))
+
+    def integer(self, lo: int, hi: int) -> int:
+        return int(self.rng.integers(lo, hi + 1))
+
+    def weight(self, hi: float = 50.0) -> float:
+        """0 half of the time (a state the player ignores); else in [0, hi], one time in ten
+        a tiny one (1e-300 ... 1e-3: nonzero, and far below every other weight)."""
+        u = self.rng.random()
+        if u < 0.5:
+            return 0.0
+        return float(10.0 ** self.rng.uniform(-300.0, -3.0)) if u < 0.55 else self.real(0.0, hi)
+
+
+def parameters(d: Draws) -> dict:
     """Overrides within the documented ranges (docs/reliability.md): vehicle data around the
     defaults, weights >= 0, R > 0, t_S < t_E, any strategy, maneuver LC or DLC, any solver."""
-    ov = {name: default * draw(_factor(0.0 if name in ("Cs", "Ds") else 0.5, 2.0))
-          for name, default in VEHICLE.items()}
-    ov["v"] = draw(st.floats(10.0, 50.0))
+    ov = {name: default * d.real(0.0 if name in ("Cs", "Ds") else 0.5, 2.0) for name, default in VEHICLE.items()}
+    ov["v"] = d.real(10.0, 50.0)
     for player in "AD":
         for state in ("beta", "psi_dot", "psi", "y", "delta", "delta_dot"):
-            ov[f"Q_{player}_{state}"] = draw(st.one_of(st.just(0.0), st.floats(0.0, 50.0)))
-        ov[f"R_{player}"] = draw(st.floats(0.05, 20.0))
-    ov["T_horizon"] = draw(st.floats(0.3, 3.0))
-    ov["solver"] = draw(st.integers(0, 2))
-    t_S = draw(st.floats(0.0, 2.0))
-    ov["t_S"], ov["t_E"] = t_S, t_S + draw(st.floats(0.1, 4.0))
+            ov[f"Q_{player}_{state}"] = d.weight()
+        ov[f"R_{player}"] = d.real(0.05, 20.0)
+    ov["T_horizon"] = d.real(0.3, 3.0)
+    ov["solver"] = d.integer(0, 2)
+    t_S = d.real(0.0, 2.0)
+    ov["t_S"], ov["t_E"] = t_S, t_S + d.real(0.1, 4.0)
     # the scheduled horizon (solver 2) needs a transition known in advance: strategies 0-4
-    ov["strategy"] = draw(st.integers(0, 4 if ov["solver"] == 2 else 5))
-    ov["k"] = draw(st.floats(0.1, 30.0))
-    ov["lambda"] = draw(st.floats(1.01, 10.0))
-    ov["Arbiter.k1"] = draw(st.floats(-3.0, 3.0))
-    ov["Arbiter.k2"] = draw(st.floats(-3.0, 3.0))
-    ov["Track.maneuver"] = draw(st.integers(0, 1))
+    ov["strategy"] = d.integer(0, 4 if ov["solver"] == 2 else 5)
+    ov["k"] = d.real(0.1, 30.0)
+    ov["lambda"] = d.real(1.01, 10.0)
+    ov["Arbiter.k1"] = d.real(-3.0, 3.0)
+    ov["Arbiter.k2"] = d.real(-3.0, 3.0)
+    ov["Track.maneuver"] = d.integer(0, 1)
     return ov
 
 
@@ -80,8 +115,6 @@ def _names_the_bad_weights(message: str, ov: dict) -> bool:
     named = [p for p in "AD" if f"Q_{p}_max[y]" in message]
     return "\n" not in message.strip() and bool(named) and set(named) <= set(missing) and \
         (len(missing) < 2 or len(named) == 2)
-#: a failing example is reported as drawn: shrinking re-solves games for minutes
-NO_SHRINK = (Phase.explicit, Phase.reuse, Phase.generate)
 
 
 _CACHE: dict = {}
@@ -94,11 +127,10 @@ def _system():
     return _CACHE["system"]
 
 
-@pytest.mark.timeout(300)
-@settings(max_examples=25, deadline=30_000, derandomize=True, database=None, phases=NO_SHRINK,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
-@given(ov=parameters())
-def test_in_process_runs_finish_finite(fmus, ov):
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("i", range(N_IN_PROCESS), ids=lambda i: f"draw{i}")
+def test_in_process_runs_finish_finite(fmus, i):
+    ov = parameters(Draws(0, i))
     from takeover.engine.reference import Algorithm1, component_values
     OUTCOMES["drawn"] += 1
     try:
@@ -132,11 +164,10 @@ def _runner(fmus):
     r.close()
 
 
-@pytest.mark.timeout(300)
-@settings(max_examples=8, deadline=60_000, derandomize=True, database=None, phases=NO_SHRINK,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
-@given(ov=parameters())
-def test_fmu_runs_finish_finite(_runner, ov):
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("i", range(N_FMU), ids=lambda i: f"draw{i}")
+def test_fmu_runs_finish_finite(_runner, i):
+    ov = parameters(Draws(1, i))
     runner = _CACHE["runner"]
     OUTCOMES["drawn"] += 1
     result = runner.run(ov, stop_time=2.0)
@@ -152,8 +183,8 @@ def test_fmu_runs_finish_finite(_runner, ov):
     tally("7 random valid parameter sets (FMUs): finite")
 
 
-#: the examples of the two tests above (max_examples)
-N_DRAWS = 25 + 8
+#: the draws of the two tests above
+N_DRAWS = N_IN_PROCESS + N_FMU
 
 
 def test_share_of_finite_runs_is_all_of_them():
@@ -169,4 +200,5 @@ def test_share_of_finite_runs_is_all_of_them():
           f"samples unstably (warned; the others never saturate the driver's torque)")
     assert OUTCOMES["drawn"] == N_DRAWS, f"{OUTCOMES['drawn']} draws ran, {N_DRAWS} expected (run the whole file)"
     assert solvable > 0 and share == 1.0
-    assert all(FINITE_BY_SOLVER.values()), FINITE_BY_SOLVER  # every solver mode was drawn
+    if N_IN_PROCESS >= 25:  # every solver mode was drawn (the default draws and more)
+        assert all(FINITE_BY_SOLVER.values()), FINITE_BY_SOLVER
