@@ -32,6 +32,12 @@ MAP_TOL = 1e-8
 #: a piece whose error is below this times the tolerance is a near miss: it gets the few more
 #: nodes its convergence predicts, not three times as many (:class:`_Piecewise`)
 NEAR_MISS = 100.0
+#: the scheduled map's pieces to be cut whose largest error lies near an end (``|u| > CHASE_EDGE``)
+#: are cut at ``CHASE`` of their width from that end, not halved: a layer at the end (where the
+#: transition enters a horizon whose open loop amplifies it, or a stiff mode's) is reached in
+#: fewer rounds of refinement, each a full pass of the batched integration (the alpha maps halve:
+#: their ends have their own variables, :func:`_end_alternatives`)
+CHASE, CHASE_EDGE = 0.2, 0.8
 #: the DOP853 tolerance of the solves a map is built and verified on (the reference for
 #: exact gains stays :data:`fmus.common.riccati.REFERENCE_RTOL`, 1e-12)
 BUILD_RTOL = 1e-10
@@ -100,7 +106,8 @@ class _Piecewise:
     refined (m -> 3m: the fresh points solved so far are
     nodes of the finer level) while the measured errors predict success (geometric convergence
     ``err(3m) ~ err(m) (err(m) / err(m/3))^3``, or ``err(m0) < 1e-3`` at the first level), else
-    replaced by an ``alternatives(a, b, kind)`` kind not yet tried on it, else bisected. A piece
+    replaced by an ``alternatives(a, b, kind)`` kind not yet tried on it, else cut in two: halved,
+    or (``chase`` < 1/2) at ``chase`` of its width from an end where its largest error lies. A piece
     that still cannot be resolved (``max_pieces`` or ``min_width`` reached) is kept as an
     *exact* piece (no coefficients): the caller solves exactly there. A plain piece's plain
     halves are checked at its exact solves inside them (at least ``n_check`` of them, spread over
@@ -112,7 +119,7 @@ class _Piecewise:
     """
 
     def __init__(self, f, lo, hi, err, tol, m0=9, m_max=81, max_pieces=64, min_width=None,
-                 breaks=(), alternatives=None, n_check=5, last_checks=None):
+                 breaks=(), alternatives=None, n_check=5, last_checks=None, chase=0.5):
         self._tol, self._err, self._m_max = tol, err, m_max
         min_width = (hi - lo) * 1e-6 if min_width is None else min_width
         alternatives = alternatives or (lambda a, b, kind: ())
@@ -160,12 +167,17 @@ class _Piecewise:
                 p["known"] |= need
                 vals = p["vals"]
 
-                def check_error(c):  # the interpolant's error at the piece's check points
-                    e = float(np.max(err(_cheb_eval(c, _cheb_points(3 * m)[check]), vals[check], kind)))
+                def check_errors(c):  # the interpolant's errors at the piece's check points: (u, error)
+                    u = _cheb_points(3 * m)[check]
+                    e = err(_cheb_eval(c, u), vals[check], kind)
                     if p["inherited"] is not None:
                         x, v = p["inherited"]
-                        e = max(e, float(np.max(err(_cheb_eval(c, (2.0 * x - a - b) / (b - a)), v, kind))))
-                    return e
+                        x = (2.0 * x - a - b) / (b - a)
+                        u, e = np.concatenate((u, x)), np.concatenate((e, err(_cheb_eval(c, x), v, kind)))
+                    return u, e
+
+                def check_error(c):
+                    return float(np.max(check_errors(c)[1]))
 
                 c = _cheb_coeffs(vals[nodes])
                 e = check_error(c)
@@ -205,6 +217,11 @@ class _Piecewise:
                     mid = 0.5 * (a + b)
                     if kind != "plain":  # a singular end: its child at the end keeps 1/16
                         mid = a + (b - a) / 16 if a == lo else b - (b - a) / 16
+                    elif chase < 0.5:  # the error at an end: a layer there, cut close to it
+                        u, es = check_errors(c)
+                        worst = float(u[np.argmax(es)])
+                        if abs(worst) > CHASE_EDGE and chase * (b - a) >= min_width:
+                            mid = a + chase * (b - a) if worst < 0 else b - chase * (b - a)
                     points = solved(p) if kind == "plain" else None
                     for lo_, hi_ in ((a, mid), (mid, b)):
                         k = kind if kind in alternatives(lo_, hi_, kind) else "plain"
@@ -577,7 +594,7 @@ class ScheduleGainMap:
         levels = _LEVELS["finite"]
         self._interp = _Piecewise(solve_requests, self.t_lo, self.t_hi, _normwise_error(d_A, floor, sizes), tol,
                                   min_width=1e-6 * (self.t_hi - self.t_lo), breaks=inner, **levels,
-                                  last_checks=levels["m_max"] // 6)  # as many as the level below
+                                  last_checks=levels["m_max"] // 6, chase=CHASE)  # as many as the level below
         if self.key is not None:
             cache_put(_GAIN_MAPS, self.key, {"interp": self._interp.data(), "K_before": np.array(self.K_before),
                                         "K_after": np.array(self.K_after)})

@@ -138,24 +138,74 @@ def test_schedule_gain_map_step_transition():
 
 def test_piecewise_interpolant_of_a_boundary_layer_is_within_its_tolerance():
     """A function with a layer of width 1/3000 at one end (as a scheduled gain has where a
-    breakpoint of alpha nears the horizon's start) needs bisected pieces; a child piece is
-    checked at its parent's solves inside it and at two fresh points next to its ends. The
-    interpolant is within its tolerance of the function everywhere (2001 points), not only
-    where it was checked."""
+    breakpoint of alpha nears the horizon's start) needs pieces cut towards the layer; a child
+    piece is checked at its parent's solves inside it and at two fresh points next to its ends.
+    The interpolant is within its tolerance of the function everywhere (2001 points), not only
+    where it was checked. Its largest error lies at the layer's end, so each cut is at CHASE
+    (1/5) of the piece from there: the layer is reached in fewer rounds and solves than by
+    halving (measured: 210 solves in 4 rounds, 3 pieces, against 384 in 7 and 6 halved)."""
+    from fmus.common import gainmap
     from fmus.common.gainmap import _Piecewise
 
     def f(x):
         return np.stack((np.exp(-3000.0 * (1.0 - x)), np.cos(3.0 * x)), axis=1)
 
+    rounds = []
+
     def solve(requests):
+        rounds.append(len(requests))
         return [f(a + (b - a) * 0.5 * (u + 1.0)) for _, a, b, u in requests]
 
     err = lambda approx, exact, kind: np.abs(approx - exact).max(axis=1)
-    it = _Piecewise(solve, 0.0, 1.0, err, 1e-8, m0=27, m_max=81)
-    assert len(it.coeffs) >= 4 and it.n_exact == 0  # bisected towards the layer
     x = np.linspace(0.0, 1.0, 2001)
-    approx = np.array([it.basis(it.piece(v), it.plain_u(it.piece(v), v)) @ it.coeffs[it.piece(v)] for v in x])
-    assert np.abs(approx - f(x)).max() <= 1e-8  # measured 1.3e-13 (384 solves, 6 pieces)
+    built = {}
+    for chase in (0.5, gainmap.CHASE):  # halving, then the cut near the layer
+        rounds.clear()
+        it = _Piecewise(solve, 0.0, 1.0, err, 1e-8, m0=27, m_max=81, chase=chase)
+        approx = np.array([it.basis(it.piece(v), it.plain_u(it.piece(v), v)) @ it.coeffs[it.piece(v)] for v in x])
+        assert np.abs(approx - f(x)).max() <= 1e-8 and it.n_exact == 0  # measured 1.3e-13 / 2.4e-13
+        inner = np.array(it.breaks[1:-1])  # each cut at `chase` of the piece from x = 1: 1 - chase^k
+        assert len(inner) >= 2 and np.allclose(inner, 1.0 - chase ** np.arange(1, len(inner) + 1), rtol=0, atol=1e-15)
+        built[chase] = (it, len(rounds))
+    (halved, r_half), (chased, r_chase) = built[0.5], built[gainmap.CHASE]
+    assert chased.n_solves < 0.6 * halved.n_solves and r_chase < r_half
+
+
+def test_schedule_map_cuts_towards_a_layer_where_the_step_enters_the_horizon():
+    """A game drawn by test_properties (draw 77, rounded; its tiny weights dropped): the ADAS
+    weighs only the steering angle, the driver only the lateral position, at 44 m/s with a
+    3 s horizon. Where the step of alpha just enters the horizon's end (t = t_S - T + eps),
+    the driver's gain rises from 0 to 9.5 within eps = 1e-3 (y is a double integrator nobody
+    weights before t_S): a layer at the map's left end. The map's largest errors lie there, so
+    its cuts are at CHASE of each piece from it (t_lo + T CHASE^k; the piece left over is cut
+    near t_S, where the step nears the horizon's start): 460 solves, 6 pieces, where halving
+    took 728 and 11. Inside the layer the map is within 1e-7 of the independent solve_ivp
+    reference (measured at most 1.1e-9), by the map's own measure."""
+    from fmus.common import gainmap
+    from fmus.common.vehicle_data import VehicleParams
+
+    A, B = VehicleParams(M=1070.0, Jz=3126.0, lf=0.45, lr=1.117, Cf=87613.0, Cr=128405.0, i_s=16.16,
+                         Js=0.02, Cs=1.365, Ds=0.153, v=44.0).matrices()
+    Q_A, Q_D = np.diag([0, 0, 0, 0, 26.6, 0.0]), np.diag([0, 0, 0, 47.5, 0, 0.0])
+    R_A, R_D, T, t_S = 16.9, 1.57, 2.58, 0.25
+
+    def step(s):
+        return (np.asarray(s) >= t_S).astype(float)
+
+    sm = ScheduleGainMap(Game(A, B, B, Q_A, Q_D, R_A, R_D, T), step, (t_S,))
+    assert (sm.t_lo, sm.t_hi) == pytest.approx((t_S - T, t_S))
+    cuts = np.array(sm._interp.breaks[1:-1]) - sm.t_lo
+    chased = T * gainmap.CHASE ** np.arange(1, 5)
+    assert np.all(np.min(np.abs(cuts[:, None] - chased[None, :]), axis=0) < 1e-12), cuts
+    Bc = np.asarray(B, float).reshape(6, 1)
+    full = [np.abs(Bc.T @ P).max() / R for P, R in
+            ((ref_coupled(Q_A, 0 * Q_D, R_A, R_D, T=T, system=(A, B))[0], R_A),
+             (ref_coupled(0 * Q_A, Q_D, R_A, R_D, T=T, system=(A, B))[1], R_D))]
+    for eps in (1e-5, 1e-4, 3e-4, 1e-3, 1e-2, 0.3):
+        refs = ref_coupled(Q_A, Q_D, R_A, R_D, T=T, alpha_of=step, t0=sm.t_lo + eps, breaks=(t_S,), system=(A, B))
+        for K, P, R, size in zip(sm(sm.t_lo + eps), refs, (R_A, R_D), full):
+            g = (Bc.T @ P)[0] / R
+            assert np.abs(K - g).max() <= 1e-7 * max(np.abs(g).max(), 1e-2 * size), eps
 
 
 def test_a_near_miss_gets_a_few_more_nodes_and_is_within_its_tolerance():
