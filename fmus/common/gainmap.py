@@ -604,6 +604,7 @@ class ScheduleGainMap:
         """``(exact, full)``: the exact scheduled solve ``ts -> gains`` the map is built and checked
         on, and each player's solve with full authority (its sizes and the equations' rate)."""
         game, T, bps = self.game, self.game.T, self.breakpoints
+        after = float(self.alpha(np.array([bps[-1]]))[0])  # constant from the last breakpoint on (class docstring)
         full = full_authority(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max, game.R_A,
                               game.R_D, T, game.S_A_max, game.S_D_max)
 
@@ -611,7 +612,7 @@ class ScheduleGainMap:
             P_A, P_D = solve_scheduled_batch(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max,
                                               game.R_A, game.R_D, ts, T, self.alpha, bps,
                                               game.S_A_max, game.S_D_max, rtol=rtol, floor=floor / 10,  # a tenth:
-                                              full=full)  # the solves stay well inside the measure
+                                              full=full, after=after)  # the solves stay well inside the measure
             return np.hstack(((game.G_A @ P_A).reshape(len(ts), -1), (game.G_D @ P_D).reshape(len(ts), -1)))
 
         return exact, full

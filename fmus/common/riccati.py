@@ -278,6 +278,7 @@ class FullAuthority(NamedTuple):
     sizes: tuple  #: the largest entry of its ``P_i``
     gains: tuple  #: the largest entry of its gain ``R_i^-1 B_i' P_i``
     rate: float  #: the rate [1/s] of the coupled equations' fastest mode
+    alone: tuple = (math.inf, math.inf)  #: the same rate where each player is alone (the other's ``P`` 0)
 
 
 def full_authority(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T, S_A_max=None, S_D_max=None) -> FullAuthority:
@@ -286,7 +287,8 @@ def full_authority(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T, S_A_max=None, S_D
     scale only, rtol 1e-6), and the rate of the coupled equations' fastest mode: twice the
     largest ``|eigenvalue|`` of ``A - F_A P_A - F_D P_D`` with both players' full-authority
     ``P_i`` at once (the modes of the equations for ``P_i`` move at sums of two of the closed
-    loop's; both full gains at once make a faster loop than a split of the authority)."""
+    loop's; both full gains at once make a faster loop than a split of the authority), and the
+    same with each player's alone (where the other's ``P`` is exactly 0)."""
     A, B_A, B_D, G_A, G_D, F_A, F_D = _prepare(A, B_A, B_D, R_A, R_D)
     n = A.shape[0]
     QA, QD = _mat_Q(Q_A_max, n, "Q_A_max"), _mat_Q(Q_D_max, n, "Q_D_max")
@@ -295,9 +297,12 @@ def full_authority(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T, S_A_max=None, S_D
     P_A, P_D = _integrate(A, F_A, F_D, np.array([[QA, zero], [zero, QD]]), None, np.array([SA, zero]),
                           np.array([zero, SD]), (0.0, float(T)), 1.0, 1.0, 1e-6, 1e-9 * max(
                               np.abs(QA).max(), np.abs(QD).max(), 1e-300))
-    rate = 2.0 * float(np.abs(np.linalg.eigvals(A - F_A @ P_A[0] - F_D @ P_D[1])).max())
+    def rate(M):
+        return 2.0 * float(np.abs(np.linalg.eigvals(M)).max())
+
     return FullAuthority((float(np.abs(P_A[0]).max()), float(np.abs(P_D[1]).max())),
-                         (float(np.abs(G_A @ P_A[0]).max()), float(np.abs(G_D @ P_D[1]).max())), rate)
+                         (float(np.abs(G_A @ P_A[0]).max()), float(np.abs(G_D @ P_D[1]).max())),
+                         rate(A - F_A @ P_A[0] - F_D @ P_D[1]), (rate(A - F_A @ P_A[0]), rate(A - F_D @ P_D[1])))
 
 
 def vectorised_schedule(schedule: Callable) -> Callable[[np.ndarray], np.ndarray]:
@@ -330,7 +335,7 @@ def solve_scheduled(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, t, T, schedule, bre
 
 def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha, breakpoints,
                            S_A_max=None, S_D_max=None, *, rtol=REFERENCE_RTOL, floor=0.0,
-                           full=None):
+                           full=None, after=None):
     """Many horizon starts ``ts`` at once. Each member's segments between the schedule's
     breakpoints inside its horizon are mapped onto common unit segments (a per-member time
     warp), so the batch restarts at the breakpoints together; a member with fewer breakpoints
@@ -345,7 +350,12 @@ def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha,
     Each member is integrated with step sizes of its own (``members`` of
     :func:`fmus.common.dop853.dop853`), kept below :data:`STIFF_LIMIT` over the rate of the
     equations' fastest mode. ``full``: those players' sizes and that rate (:func:`full_authority`)
-    if known, else solved here."""
+    if known, else solved here. ``after``: alpha after the last breakpoint if the schedule is
+    constant there (the caller's promise; None: not known). Where it is 1 (0) the ADAS's
+    (driver's) weights, terminal weight and so ``P`` are exactly 0 over the members' last
+    stretch of horizon, and there the bound is the driver's (ADAS's) own rate alone, not the
+    pair's: a strong ADAS handing over to a weak driver no longer steps the driver's stretch at
+    the ADAS's pace."""
     A, B_A, B_D, G_A, G_D, F_A, F_D = _prepare(A, B_A, B_D, R_A, R_D)
     n = A.shape[0]
     ts = np.asarray(ts, dtype=float)
@@ -387,8 +397,11 @@ def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha,
     if floor > 0:
         normalised_sizes = np.array([sizes[0] / c_A, sizes[1] / c_D])
         atol = np.maximum(rtol * floor * np.repeat(normalised_sizes, N), atol)
+    rates = np.full(lengths.shape, rate)
+    if after in (0.0, 1.0) and bps:  # each member's segment 0 past the last breakpoint: one player alone
+        rates[0, bounds[1] >= bps[-1]] = min(rate, full.alone[int(after)])
     with np.errstate(divide="ignore"):  # the step in warped time: each member's segment has its length
-        h_max = STIFF_LIMIT / (rate * lengths)
+        h_max = STIFF_LIMIT / (rates * lengths)
     P_A, P_D = _integrate(A, F_A * c_A, F_D * c_D, Q, q_of, P_A0, P_D0, (0.0, float(m)), 1.0, 1.0,
                           rtol, atol, breaks=range(1, m), own_steps=True, h_max=h_max)
     return P_A * c_A, P_D * c_D

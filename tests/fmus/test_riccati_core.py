@@ -478,3 +478,39 @@ def test_infinite_failure_names_each_candidates_reason():
     with pytest.raises(GameSolverError, match="no stabilising") as e:
         ric.solve_infinite(A, B, B, Q_A, Q_D, 1.0, 1.0, initial=(Q_A_MAX, Q_D_MAX))
     assert str(e.value).count("relative residual") == 3, str(e.value)
+
+
+def test_scheduled_batch_steps_a_players_stretch_alone_at_its_own_rate(monkeypatch):
+    """A strong ADAS (R_A = 0.05, heavy on the steering rate: the pair's rate 1003 1/s) hands
+    over to a weak driver (R_D = 10: its rate alone 15 1/s). After t_E = 8 only the driver acts:
+    the ADAS's weights and terminal weight are 0 there, so its P is exactly 0 over each horizon's
+    last stretch, and the equations' modes are the driver's closed loop's alone. With the
+    schedule's value after its last breakpoint given (``after=1``, as the scheduled map does),
+    that stretch is stepped at the driver's rate: fewer evaluations (counted: 21488 -> 13433), P
+    within rtol (1e-10) of solve_ivp either way (measured at most 3.0e-12 and 4.7e-13)."""
+    Q_A = np.diag([0, 0, 0, 5.0, 0, 20.0])
+    R_A, R_D, T_h = 0.05, 10.0, 1.5
+    full = ric.full_authority(A, B, B, Q_A, Q_D_MAX, R_A, R_D, T_h)
+    assert full.rate > 900 and full.alone[1] < 20 and full.alone[0] > 900
+    ts = np.array([6.6, 7.0, 7.5, 7.9])  # horizons ending 0.1-1.4 s after t_E
+    counts = []
+
+    def counted(fun, *args, **kwargs):
+        def f(t, y, idx, seg):
+            counts[-1] += len(idx)
+            return fun(t, y, idx, seg)
+        return dop853(f, *args, **kwargs)
+
+    dop853 = ric.dop853
+    monkeypatch.setattr(ric, "dop853", counted)
+    out = {}
+    for after in (None, 1.0):
+        counts.append(0)
+        out[after] = ric.solve_scheduled_batch(A, B, B, Q_A, Q_D_MAX, R_A, R_D, ts, T_h, np.vectorize(_linear),
+                                               (3.0, 8.0), rtol=1e-10, full=full, after=after)
+    assert counts[1] < 0.7 * counts[0], counts  # measured 21488 -> 13433 member evaluations
+    for k, t in enumerate(ts):
+        refs = ref_coupled(Q_A, Q_D_MAX, R_A, R_D, T=T_h, alpha_of=_linear, t0=t, breaks=(3.0, 8.0), atol=1e-17)
+        for after in (None, 1.0):
+            for P, r in zip(out[after], refs):
+                assert rel(P[k], r) < 1e-10, (t, after)
