@@ -11,6 +11,8 @@ with the independent reference instead). Results: ``.mutation/<name>.sqlite`` an
     .venv/bin/python build/mutation.py                 # the cores (vehicle, data, transition, track)
     .venv/bin/python build/mutation.py --riccati       # fmus/common/riccati.py (RICCATI_TESTS)
     .venv/bin/python build/mutation.py --sampled       # fmus/common/sampled.py (SAMPLED_TESTS)
+    .venv/bin/python build/mutation.py --dop853        # fmus/common/dop853.py (DOP853_TESTS)
+    .venv/bin/python build/mutation.py --gainmap       # fmus/common/gainmap.py (GAINMAP_TESTS)
     .venv/bin/python build/mutation.py --report-only   # the reports of finished sessions
     .venv/bin/python build/mutation.py --resume        # go on with the pending mutants
     .venv/bin/python build/mutation.py --rerun-survivors  # new tests/ into the copy, survivors again
@@ -65,10 +67,25 @@ RICCATI_TESTS = ["tests/fmus/test_riccati_core.py", "tests/fmus/test_riccati.py"
 #: the sampled loop's check: its own tests (those that need built FMUs skip) and the vehicle's,
 #: whose exact hold it holds
 SAMPLED_TESTS = ["tests/fmus/test_sampled.py", "tests/fmus/test_vehicle.py"]
+#: the integrator: its own tests first (0.4 s: the tableau against scipy's and the order
+#: conditions, analytic solutions; most mutants end there), then the Riccati solvers it
+#: integrates, against solve_ivp, scipy's CARE and analytic games (as in RICCATI_TESTS, without
+#: the PyDiffGame comparison over random weights and without the independent reference's runs)
+DOP853_TESTS = ["tests/fmus/test_dop853.py"] + RICCATI_TESTS[:4]
+#: the gain maps: their own tests (against solve_ivp and scipy's CARE), the players' (without the
+#: 20 s infinite game that has no solution at alpha = 0: it fails before any map is built) and the
+#: in-process Algorithm 1 against the independent reference, as in FAST_TESTS (7 s in all); a test
+#: is stopped after 30 s (pytest-timeout: a mutant that keeps refining a map fails, instead of
+#: running to cosmic-ray's 300 s)
+GAINMAP_TESTS = ["--timeout=30", "tests/fmus/test_gainmap.py", "tests/fmus/test_player_core.py", "--deselect",
+                 "tests/fmus/test_player_core.py::test_infinite_game_without_a_solution_at_alpha_0_names_the_adas_weights"
+                 ] + FAST_TESTS[4:]
 SESSIONS = {
     "cores": (CORES, FAST_TESTS),
     "riccati": (["fmus/common/riccati.py"], RICCATI_TESTS),
     "sampled": (["fmus/common/sampled.py"], SAMPLED_TESTS),
+    "dop853": (["fmus/common/dop853.py"], DOP853_TESTS),
+    "gainmap": (["fmus/common/gainmap.py"], GAINMAP_TESTS),
 }
 
 
@@ -259,12 +276,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--riccati", action="store_true", help="mutate fmus/common/riccati.py instead of the cores")
     ap.add_argument("--sampled", action="store_true", help="mutate fmus/common/sampled.py instead of the cores")
+    ap.add_argument("--dop853", action="store_true", help="mutate fmus/common/dop853.py instead of the cores")
+    ap.add_argument("--gainmap", action="store_true", help="mutate fmus/common/gainmap.py instead of the cores")
     ap.add_argument("--report-only", action="store_true")
     ap.add_argument("--resume", action="store_true", help="run the pending mutants of the last session")
     ap.add_argument("--rerun-survivors", action="store_true",
                     help="copy tests/ into the tree again and run the surviving mutants with them")
     args = ap.parse_args(argv)
-    name = "riccati" if args.riccati else "sampled" if args.sampled else "cores"
+    name = next((n for n in ("riccati", "sampled", "dop853", "gainmap") if getattr(args, n)), "cores")
     WORK.mkdir(exist_ok=True)
     env = {**os.environ, "TAKEOVER_TEST_CORES_ONLY": "1"}
     cr = str(VENV_BIN / "cosmic-ray")
