@@ -108,9 +108,10 @@ def test_max_last_is_numpys_max_along_the_last_axis():
 
 def _linear_blocks(t1=1.0):
     """Two 3 x 3 matrix blocks Y_k' = M_k Y_k (expm for the solution), each block's largest
-    entry in another column (0 and 1), its other rows about 1e-6 and 1e-7 times as large."""
-    M = np.array([[[-1.0, 0.5, 0.0], [0.0, -2.0, 0.1], [0.0, 0.3, -0.5]],
-                  [[-0.3, 0.0, 0.4], [0.1, -1.5, 0.0], [0.5, 0.0, -3.0]]])  # the small rows stay small
+    entry in another column (0 and 1), its other rows about 1e-6 and 1e-7 times as large and
+    faster (rates 4 ... 5 against 0.1 ... 0.2)."""
+    M = np.array([[[-0.1, 0.05, 0.0], [0.0, -5.0, 2.0], [0.0, 1.0, -4.0]],
+                  [[-4.0, 0.0, 1.0], [0.1, -0.2, 0.0], [2.0, 0.0, -5.0]]])  # the small rows stay small, and fast
     Y0 = np.array([[[5.0, 1.0, 0.5], [1e-6, 2e-6, 1e-6], [1e-7, 3e-7, 2e-7]],
                    [[1e-6, 2e-6, 1e-6], [2.0, 7.0, 1.0], [1e-7, 3e-7, 2e-7]]])
 
@@ -127,17 +128,17 @@ def test_blocks_of_many_components_each_meet_the_tolerance_of_their_own_size():
     (``rows``, ``row_floor`` = 1), which must then be the block measure itself: the very same
     steps, the same numbers to the bit."""
     fun, Y0, exact = _linear_blocks()
-    blocks = d.dop853(fun, 0.0, 1.0, Y0.reshape(-1), rtol=1e-10, atol=1e-30, groups=2).reshape(2, 3, 3)
+    blocks = d.dop853(fun, 0.0, 1.0, Y0.reshape(-1), rtol=1e-10, atol=1e-12, groups=2).reshape(2, 3, 3)
     for k in range(2):
         assert np.abs(blocks[k] - exact[k]).max() <= 1e-9 * np.abs(exact[k]).max(), k
-    rows = d.dop853(fun, 0.0, 1.0, Y0.reshape(-1), rtol=1e-10, atol=1e-30, groups=2, rows=3, row_floor=1.0)
+    rows = d.dop853(fun, 0.0, 1.0, Y0.reshape(-1), rtol=1e-10, atol=1e-12, groups=2, rows=3, row_floor=1.0)
     assert np.array_equal(rows, blocks.reshape(-1))
 
 
 def test_rows_measured_against_their_own_size():
     """``rows`` without a floor: every row of every block within rtol of its own largest entry
     (against expm), the rows of 1e-6 and 1e-7 times the block's size included (measured 0.04 rtol;
-    against the block's size they would be 1e6 times less accurate)."""
+    measured against the block's size they are 6.6e4 rtol off)."""
     fun, Y0, exact = _linear_blocks()
     y = d.dop853(fun, 0.0, 1.0, Y0.reshape(-1), rtol=1e-10, atol=1e-30, groups=2, rows=3).reshape(2, 3, 3)
     err = np.abs(y - exact).max(axis=2) / np.abs(exact).max(axis=2)
@@ -155,9 +156,10 @@ def test_absolute_and_relative_tolerance_add_up(measure):
     assert abs(y[0] - exact) <= max(10 * abs(ref.y[0, -1] - exact), 1e-9 * exact)
 
 
-def test_backward_over_one_unit():
-    """y' = y from t = 1 back to 0 (a span of exactly -1): y(0) = y(1) / e."""
-    y = d.dop853(lambda t, y: y, 1.0, 0.0, np.array([math.e]), rtol=1e-12, atol=1e-15)
+@pytest.mark.parametrize("t0", [1.0, 0.5])
+def test_backward_over_one_unit_and_less(t0):
+    """y' = y from t0 back to 0 (spans of exactly -1 and of -0.5): y(0) = y(t0) / e^t0."""
+    y = d.dop853(lambda t, y: y, t0, 0.0, np.array([math.exp(t0)]), rtol=1e-12, atol=1e-15)
     assert abs(y[0] - 1.0) < 1e-11
 
 
