@@ -67,19 +67,21 @@ RICCATI_TESTS = ["tests/fmus/test_riccati_core.py", "tests/fmus/test_riccati.py"
 #: the sampled loop's check: its own tests (those that need built FMUs skip) and the vehicle's,
 #: whose exact hold it holds
 SAMPLED_TESTS = ["tests/fmus/test_sampled.py", "tests/fmus/test_vehicle.py"]
-#: the integrator: its own tests first (0.4 s: the tableau against scipy's and the order
-#: conditions, analytic solutions; most mutants end there), then the Riccati solvers it
-#: integrates, against solve_ivp, scipy's CARE and analytic games (as in RICCATI_TESTS, without
-#: the PyDiffGame comparison over random weights and without the independent reference's runs)
+#: the integrator: its own tests first (2.5 s: the tableau against scipy's and the order
+#: conditions, analytic solutions, scipy's DOP853's work and steps; most mutants end there), then
+#: the Riccati solvers it integrates, against solve_ivp, scipy's CARE and analytic games (as in
+#: RICCATI_TESTS, without the PyDiffGame comparison over random weights and without the
+#: independent reference's runs)
 DOP853_TESTS = ["tests/fmus/test_dop853.py"] + RICCATI_TESTS[:4]
-#: the gain maps: their own tests (against solve_ivp and scipy's CARE), the players' (without the
-#: 20 s infinite game that has no solution at alpha = 0: it fails before any map is built) and the
-#: in-process Algorithm 1 against the independent reference, as in FAST_TESTS (7 s in all); a test
-#: is stopped after 30 s (pytest-timeout: a mutant that keeps refining a map fails, instead of
-#: running to cosmic-ray's 300 s)
+#: the gain maps: their own tests (against solve_ivp and scipy's CARE), then the players' (without
+#: the infinite game that has no solution at alpha = 0, whose map takes 20 s to refine that end
+#: down to exact pieces): 5 s in all. Bounded: not the in-process Algorithm 1 of FAST_TESTS, which
+#: plays the default game, whose map test_gainmap.py checks against solve_ivp. Still about two
+#: hours for the 902 mutants on the shared machine (a map is built afresh in nearly every test;
+#: docs/testing.md). A test is stopped after 30 s (pytest-timeout: a mutant that keeps refining a
+#: map fails, instead of running to cosmic-ray's 300 s)
 GAINMAP_TESTS = ["--timeout=30", "tests/fmus/test_gainmap.py", "tests/fmus/test_player_core.py", "--deselect",
-                 "tests/fmus/test_player_core.py::test_infinite_game_without_a_solution_at_alpha_0_names_the_adas_weights"
-                 ] + FAST_TESTS[4:]
+                 "tests/fmus/test_player_core.py::test_infinite_game_without_a_solution_at_alpha_0_names_the_adas_weights"]
 SESSIONS = {
     "cores": (CORES, FAST_TESTS),
     "riccati": (["fmus/common/riccati.py"], RICCATI_TESTS),
