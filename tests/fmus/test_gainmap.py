@@ -123,9 +123,11 @@ def test_schedule_gain_map_cache_is_keyed_by_the_game_and_the_schedules_name():
 
 
 def test_schedule_gain_map_step_transition():
-    """A jump of alpha inside the horizon: the gains anticipate the takeover."""
+    """A jump of alpha inside the horizon: the gains anticipate the takeover. Every piece is
+    interpolated (none solved exactly at each call, which would hide a wrong interpolant)."""
     game = Game(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 1.0, T)
     sm = ScheduleGainMap(game, step_schedule, (3.0,))
+    assert sm.n_exact == 0
     for t in (0.5, 1.8, 2.5, 2.99, 3.0, 4.0):
         K_A, K_D = sm(t)
         r_A, r_D = ref_coupled(Q_A_MAX, Q_D_MAX, alpha_of=step_schedule, t0=t, breaks=(3.0,))
@@ -237,3 +239,105 @@ def test_infinite_map_whose_refined_end_nodes_defeat_newton():
         floor = 1e-3 * max(sizes[name])
         rel_err = [e / max(s, floor) for e, s in zip(errors[name], sizes[name])]
         assert max(rel_err) < 1e-7, (name, rel_err)
+
+
+# --------------------------------------------------------------- the maps' other paths
+def test_each_players_own_gain_is_its_part_of_the_pair():
+    """``gain_A`` and ``gain_D`` (a player evaluates only its own gain) are the map's pair,
+    to the bit, inside pieces and at alpha = 0 and 1 (where the silent player's is 0)."""
+    gm = GainMap(Game(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 1.0, T))
+    for alpha in (0.0, 0.2, 0.5, 0.77, 1.0):
+        K_A, K_D = gm(alpha)
+        assert np.array_equal(gm.gain_A(alpha), K_A) and np.array_equal(gm.gain_D(alpha), K_D), alpha
+
+
+@pytest.mark.parametrize("piece", [0, -1])
+def test_a_piece_without_coefficients_is_solved_exactly(piece):
+    """A piece no interpolant resolved is solved exactly at each call: a map whose cached data
+    has its first (last) piece's coefficients removed says so (``exact_at_ends``) and gives
+    there the solve_ivp reference's gains (each player's own gain the same), and the
+    interpolant's elsewhere."""
+    from fmus.common import gainmap as gainmap_module
+
+    game = Game(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 1.0, T)
+    gm = GainMap(game)
+    data = gm._interp.data()
+    data["coeffs"][piece] = None
+    pieces = len(data["coeffs"])
+    gainmap_module._GAIN_MAPS[gm.key] = data
+    try:
+        exact = GainMap(game)
+    finally:
+        gainmap_module._GAIN_MAPS.pop(gm.key, None)
+    assert exact.from_cache and exact.n_exact == 1
+    assert exact.exact_at_ends == ((True, pieces == 1) if piece == 0 else (pieces == 1, True))
+    lo, hi = data["breaks"][piece % pieces], data["breaks"][piece % pieces + 1]
+    alpha = lo + 0.3 * (hi - lo)
+    r_A, r_D = ref_coupled((1 - alpha) * Q_A_MAX, alpha * Q_D_MAX)
+    K_A, K_D = exact(alpha)
+    assert rel(K_A, gain(r_A)) < 1e-9 and rel(K_D, gain(r_D)) < 1e-9  # the exact solve: rtol 1e-12
+    assert np.array_equal(exact.gain_A(alpha), K_A) and np.array_equal(exact.gain_D(alpha), K_D)
+
+
+def test_two_input_players_get_matrix_gains():
+    """Players with two inputs: B_i = [b, b] with R_i = 2 I is the single-input game of b with
+    R_i = 1 (B R^-1 B' the same), whose gain is split evenly over both inputs: K_i = [k/2; k/2]
+    (2 x 6) against the solve_ivp reference, for the frozen and the scheduled map."""
+    B2 = np.column_stack((B, B))
+    game = Game(A, B2, B2, Q_A_MAX, Q_D_MAX, 2.0 * np.eye(2), 2.0 * np.eye(2), T)
+    gm = GainMap(game)
+    for alpha in (0.25, 0.8):
+        K_A, K_D = gm(alpha)
+        r_A, r_D = ref_coupled((1 - alpha) * Q_A_MAX, alpha * Q_D_MAX)
+        assert K_A.shape == K_D.shape == (2, 6)
+        for K, r in ((K_A, r_A), (K_D, r_D)):
+            assert rel(K, np.vstack((gain(r), gain(r))) / 2.0) < 1e-7, alpha
+    sm = ScheduleGainMap(game, step_schedule, (3.0,))
+    assert sm.n_exact == 0
+    for t in (1.0, 2.5, 3.5):
+        K_A, K_D = sm(t)
+        r_A, r_D = ref_coupled(Q_A_MAX, Q_D_MAX, alpha_of=step_schedule, t0=t, breaks=(3.0,))
+        assert K_A.shape == K_D.shape == (2, 6)
+        for K, r, size in ((K_A, r_A, 45.0), (K_D, r_D, 59.0)):
+            half = np.vstack((gain(r), gain(r))) / 2.0
+            assert np.abs(K - half).max() <= 1e-7 * max(np.abs(half).max(), 1e-2 * size / 2.0), t
+
+
+def ramp_schedule(s):
+    return min(1.0, max(0.0, (s - 2.0) / 4.0))
+
+
+def test_schedule_gain_map_of_a_ramp_before_inside_and_after():
+    """A linear takeover from t_S = 2 to t_E = 6 (two breakpoints, each a kink of K(t) there and
+    T before): the constant gains before t_S - T (alpha 0 over the whole horizon) and from t_E
+    (alpha 1), and the interpolated ones in between, against the solve_ivp reference."""
+    game = Game(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 1.0, T)
+    sm = ScheduleGainMap(game, ramp_schedule, (2.0, 6.0))
+    assert (sm.t_lo, sm.t_hi) == (2.0 - T, 6.0) and sm.n_exact == 0  # every piece interpolated
+    for t in (0.0, 0.5, 1.0, 2.0, 3.7, 4.5, 5.0, 6.0, 8.0):
+        K_A, K_D = sm(t)
+        r_A, r_D = ref_coupled(Q_A_MAX, Q_D_MAX, alpha_of=ramp_schedule, t0=t, breaks=(2.0, 6.0))
+        for K, r, size in ((K_A, r_A, 45.0), (K_D, r_D, 59.0)):
+            assert np.abs(K - gain(r)).max() <= 1e-7 * max(np.abs(gain(r)).max(), 1e-2 * size), t
+
+
+def test_piecewise_coefficients_are_numpys_chebyshev_interpolant():
+    """One piece of 9 first-kind nodes: its coefficients are those of numpy's interpolant of
+    degree 8 at the first-kind points (``chebinterpolate``), the degree reported 8, the solves
+    reported those the function was asked for."""
+    from fmus.common.gainmap import _Piecewise
+
+    def f(x):
+        return np.stack((np.cos(x), np.exp(x)), axis=1)
+
+    asked = [0]
+
+    def solve(requests):
+        asked[0] += sum(len(u) for _, _, _, u in requests)
+        return [f(a + (b - a) * 0.5 * (u + 1.0)) for _, a, b, u in requests]
+
+    err = lambda approx, exact, kind: np.abs(approx - exact).max(axis=1)
+    it = _Piecewise(solve, -1.0, 1.0, err, 1e-4, m0=9, m_max=81)
+    assert len(it.coeffs) == 1 and it.degree == 8 and it.n_solves == asked[0]  # the solves it asked for
+    for j, g in enumerate((np.cos, np.exp)):
+        np.testing.assert_allclose(it.coeffs[0][:, j], np.polynomial.chebyshev.chebinterpolate(g, 8), atol=1e-14)
