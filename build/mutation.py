@@ -13,6 +13,7 @@ with the independent reference instead). Results: ``.mutation/<name>.sqlite`` an
     .venv/bin/python build/mutation.py --sampled       # fmus/common/sampled.py (SAMPLED_TESTS)
     .venv/bin/python build/mutation.py --dop853        # fmus/common/dop853.py (DOP853_TESTS)
     .venv/bin/python build/mutation.py --gainmap       # fmus/common/gainmap.py (GAINMAP_TESTS)
+    .venv/bin/python build/mutation.py --gainmap --lines 35-40,170-182  # only mutants on those lines
     .venv/bin/python build/mutation.py --report-only   # the reports of finished sessions
     .venv/bin/python build/mutation.py --resume        # go on with the pending mutants
     .venv/bin/python build/mutation.py --rerun-survivors  # new tests/ into the copy, survivors again
@@ -227,7 +228,7 @@ def report(name: str) -> None:
     score = c["killed"] / done if done else float("nan")
     print(f"{name}: {sum(c.values()) - c['filtered']} mutants: {c['killed']} killed, {c['survived']} survived, "
           f"{c['incompetent']} incompetent, {c['pending']} pending, {c['filtered']} filtered out "
-          f"(operator set); score {score:.1%} "
+          f"(operator set, or --lines); score {score:.1%} "
           f"(killed / (killed + survived)); report {WORK / (name + '.txt')}")
 
 
@@ -268,6 +269,33 @@ def rerun(name: str, cr: str, env: dict) -> None:
           f"{(done - still) / done:.1%} after (was {c['killed'] / done:.1%}) over the {done} mutants run")
 
 
+def line_ranges(text: str) -> list[tuple[int, int]]:
+    """``"35-40,170"`` -> ``[(35, 40), (170, 170)]``: 1-based line ranges, both ends included."""
+    out = []
+    for part in text.split(","):
+        lo, _, hi = part.strip().partition("-")
+        if not (lo.isdigit() and (hi.isdigit() or not hi)) or int(hi or lo) < int(lo) or int(lo) < 1:
+            raise argparse.ArgumentTypeError(f"{part!r}: a line range A-B (1 <= A <= B) or a line A")
+        out.append((int(lo), int(hi or lo)))
+    return out
+
+
+def skip_other_lines(session: Path, ranges: list[tuple[int, int]]) -> None:
+    """Mark the pending mutants that start outside ``ranges`` as skipped, as the operator filter
+    marks its own (cosmic-ray's rows: 1-based lines)."""
+    con = sqlite3.connect(session)
+    try:
+        rows = con.execute("SELECT m.job_id, m.start_pos_row FROM mutation_specs m LEFT JOIN work_results r "
+                           "ON m.job_id = r.job_id WHERE r.job_id IS NULL").fetchall()
+        other = [(job,) for job, row in rows if not any(lo <= row <= hi for lo, hi in ranges)]
+        con.executemany("INSERT INTO work_results (worker_outcome, output, test_outcome, diff, job_id) "
+                        "VALUES ('SKIPPED', 'outside --lines', NULL, NULL, ?)", other)
+        con.commit()
+    finally:
+        con.close()
+    print(f"--lines: {len(rows) - len(other)} of {len(rows)} mutants on the lines asked for", flush=True)
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["--client"]:
@@ -280,6 +308,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sampled", action="store_true", help="mutate fmus/common/sampled.py instead of the cores")
     ap.add_argument("--dop853", action="store_true", help="mutate fmus/common/dop853.py instead of the cores")
     ap.add_argument("--gainmap", action="store_true", help="mutate fmus/common/gainmap.py instead of the cores")
+    ap.add_argument("--lines", type=line_ranges, metavar="A-B,...",
+                    help="a new session's mutants on these lines of the file only (e.g. a change's lines)")
     ap.add_argument("--report-only", action="store_true")
     ap.add_argument("--resume", action="store_true", help="run the pending mutants of the last session")
     ap.add_argument("--rerun-survivors", action="store_true",
@@ -305,6 +335,8 @@ def main(argv=None) -> int:
         subprocess.run([cr, "init", str(cfg), str(session)], cwd=TREE, env=env, check=True)
         subprocess.run([str(VENV_BIN / "cr-filter-operators"), str(session), str(cfg)], cwd=TREE, env=env,
                        check=True)
+        if args.lines:
+            skip_other_lines(session, args.lines)
         with fork_server():
             base = subprocess.run([cr, "baseline", str(cfg)], cwd=TREE, env=env)
             if base.returncode != 0:

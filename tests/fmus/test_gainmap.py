@@ -173,6 +173,61 @@ def test_piecewise_interpolant_of_a_boundary_layer_is_within_its_tolerance():
     assert chased.n_solves < 0.6 * halved.n_solves and r_chase < r_half
 
 
+def test_piecewise_halves_a_piece_whose_largest_error_is_inside():
+    """Cutting near an end is for a layer at that end: a piece whose largest error lies inside
+    (a bump at the middle of [0, 1], width 0.02) is halved, so its first cut is at 0.5 however
+    small ``chase`` is, and the interpolant is within its tolerance (2001 points)."""
+    from fmus.common.gainmap import _Piecewise
+
+    def f(x):
+        return np.stack((1.0 / (1.0 + ((x - 0.5) / 0.02) ** 2), np.cos(3.0 * x)), axis=1)
+
+    def solve(requests):
+        return [f(a + (b - a) * 0.5 * (u + 1.0)) for _, a, b, u in requests]
+
+    err = lambda approx, exact, kind: np.abs(approx - exact).max(axis=1)
+    it = _Piecewise(solve, 0.0, 1.0, err, 1e-8, m0=27, m_max=81, chase=0.2)
+    assert 0.5 in it.breaks and it.n_exact == 0, it.breaks
+    x = np.linspace(0.0, 1.0, 2001)
+    approx = np.array([it.basis(it.piece(v), it.plain_u(it.piece(v), v)) @ it.coeffs[it.piece(v)] for v in x])
+    assert np.abs(approx - f(x)).max() <= 1e-8
+
+
+def test_schedule_map_steps_the_drivers_stretch_alone_at_its_own_rate(monkeypatch):
+    """The scheduled map tells its solves the schedule's value after the last breakpoint (1):
+    there the ADAS is silent (its P exactly 0) and a weak driver's stretch is stepped at the
+    driver's rate, not a strong ADAS's (R_A = 0.05 on the steering rate: the pair's rate about
+    1000 1/s, the driver's alone 15; a 0.8 s horizon). Counted: fewer member evaluations than the
+    same map built without it (measured 828 k -> 621 k), the same gains to the maps' tolerance."""
+    from fmus.common import gainmap, riccati
+
+    counts = []
+    integrate, solve = riccati.dop853, gainmap.solve_scheduled_batch
+
+    def counted(fun, *args, **kwargs):
+        def f(t, y, idx=None, seg=None):
+            counts[-1] += 1 if idx is None else len(idx)
+            return fun(t, y) if idx is None else fun(t, y, idx, seg)
+        return integrate(f, *args, **kwargs)
+
+    monkeypatch.setattr(riccati, "dop853", counted)
+    def ramp(s):  # the linear takeover from 3 to 8 s
+        return np.clip((np.asarray(s, float) - 3.0) / 5.0, 0.0, 1.0)
+
+    game = Game(A, B, B, np.diag([0, 0, 0, 5.0, 0, 20.0]), Q_D_MAX, 0.05, 10.0, 0.8)
+    maps = []
+    for after_known in (True, False):
+        if not after_known:
+            monkeypatch.setattr(gainmap, "solve_scheduled_batch", lambda *a, **k: solve(*a, **{**k, "after": None}))
+        counts.append(0)
+        maps.append(ScheduleGainMap(game, ramp, (3.0, 8.0)))
+    assert counts[0] < 0.85 * counts[1], counts
+    full = riccati.full_authority(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max, game.R_A, game.R_D, game.T)
+    for t in np.linspace(maps[0].t_lo, maps[0].t_hi, 23):  # each gain by the maps' measure
+        for k0, k1, size in zip(maps[0](t), maps[1](t), full.gains):
+            assert np.abs(k0 - k1).max() <= 1e-7 * max(np.abs(k1).max(), 1e-2 * size), t
+
+
 def test_schedule_map_cuts_towards_a_layer_where_the_step_enters_the_horizon():
     """A game drawn by test_properties (draw 77, rounded; its tiny weights dropped): the ADAS
     weighs only the steering angle, the driver only the lateral position, at 44 m/s with a

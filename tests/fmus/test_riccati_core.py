@@ -486,31 +486,50 @@ def test_scheduled_batch_steps_a_players_stretch_alone_at_its_own_rate(monkeypat
     the ADAS's weights and terminal weight are 0 there, so its P is exactly 0 over each horizon's
     last stretch, and the equations' modes are the driver's closed loop's alone. With the
     schedule's value after its last breakpoint given (``after=1``, as the scheduled map does),
-    that stretch is stepped at the driver's rate: fewer evaluations (counted: 21488 -> 13433), P
-    within rtol (1e-10) of solve_ivp either way (measured at most 3.0e-12 and 4.7e-13)."""
-    Q_A = np.diag([0, 0, 0, 5.0, 0, 20.0])
-    R_A, R_D, T_h = 0.05, 10.0, 1.5
-    full = ric.full_authority(A, B, B, Q_A, Q_D_MAX, R_A, R_D, T_h)
-    assert full.rate > 900 and full.alone[1] < 20 and full.alone[0] > 900
-    ts = np.array([6.6, 7.0, 7.5, 7.9])  # horizons ending 0.1-1.4 s after t_E
+    that stretch is stepped at the driver's rate: each horizon with such a stretch takes fewer
+    evaluations (counted per member: 6240 -> 6012 for the one ending 0.1 s after t_E, 4572 -> 465
+    for the one after it), one inside the transition exactly as many, and P is within rtol (1e-10) of solve_ivp either
+    way (measured at most 3.0e-12 and 4.7e-13). The mirror image (a strong driver handing back
+    to a weak ADAS, ``after=0``) the same. The players' rates alone are twice the fastest mode
+    of each one's closed loop with its full-authority gain (solve_ivp's single-player P)."""
+    from game_reference import ref_single
+
     counts = []
 
     def counted(fun, *args, **kwargs):
-        def f(t, y, idx, seg):
-            counts[-1] += len(idx)
+        def f(t, y, idx=None, seg=None):  # the scheduled batch's members (full_authority: one batch)
+            if idx is None:
+                return fun(t, y)
+            np.add.at(counts[-1], idx, 1)
             return fun(t, y, idx, seg)
         return dop853(f, *args, **kwargs)
 
     dop853 = ric.dop853
     monkeypatch.setattr(ric, "dop853", counted)
-    out = {}
-    for after in (None, 1.0):
-        counts.append(0)
-        out[after] = ric.solve_scheduled_batch(A, B, B, Q_A, Q_D_MAX, R_A, R_D, ts, T_h, np.vectorize(_linear),
-                                               (3.0, 8.0), rtol=1e-10, full=full, after=after)
-    assert counts[1] < 0.7 * counts[0], counts  # measured 21488 -> 13433 member evaluations
-    for k, t in enumerate(ts):
-        refs = ref_coupled(Q_A, Q_D_MAX, R_A, R_D, T=T_h, alpha_of=_linear, t0=t, breaks=(3.0, 8.0), atol=1e-17)
-        for after in (None, 1.0):
-            for P, r in zip(out[after], refs):
-                assert rel(P[k], r) < 1e-10, (t, after)
+    T_h = 1.5
+    strong = np.diag([0, 0, 0, 5.0, 0, 20.0])
+    cases = (  # (Q_A, Q_D, R_A, R_D, schedule, breakpoints, after, horizon starts, which have a stretch alone)
+        (strong, Q_D_MAX, 0.05, 10.0, _linear, (3.0, 8.0), 1.0, [4.0, 6.6, 7.0, 7.5, 7.9, 8.5], [0, 1, 1, 1, 1, 1]),
+        (Q_A_MAX, strong, 10.0, 0.05, lambda s: 1.0 - _linear(s), (3.0, 8.0), 0.0, [4.0, 7.5], [0, 1]),
+    )
+    for Q_A, Q_D, R_A, R_D, schedule, bps, after, ts, alone in cases:
+        full = ric.full_authority(A, B, B, Q_A, Q_D, R_A, R_D, T_h)
+        for i, (Q, R) in enumerate(((Q_A, R_A), (Q_D, R_D))):
+            mode = np.abs(np.linalg.eigvals(A - Bc @ Bc.T @ ref_single(Q, R, T_h) / R)).max()
+            assert full.alone[i] == pytest.approx(2.0 * mode, rel=1e-4), i
+        assert full.rate > 900 and min(full.alone) < 20 and max(full.alone) > 900
+        out = {}
+        for given in (None, after):
+            counts.append(np.zeros(len(ts), int))
+            out[given] = ric.solve_scheduled_batch(A, B, B, Q_A, Q_D, R_A, R_D, np.array(ts), T_h,
+                                                   np.vectorize(schedule), bps, rtol=1e-10, full=full,
+                                                   after=given)
+        before, now = counts[-2], counts[-1]
+        alone = np.array(alone, bool)
+        assert np.all(now[alone] < before[alone]) and np.array_equal(now[~alone], before[~alone]), (before, now)
+        assert now[alone].sum() < 0.7 * before[alone].sum(), (before, now)
+        for k, t in enumerate(ts):
+            refs = ref_coupled(Q_A, Q_D, R_A, R_D, T=T_h, alpha_of=schedule, t0=t, breaks=bps, atol=1e-17)
+            for given in (None, after):
+                for P, r in zip(out[given], refs):  # a player silent over the whole horizon: exactly 0
+                    assert (not np.any(P[k])) if not np.any(r) else rel(P[k], r) < 1e-10, (t, given)
