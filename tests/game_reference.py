@@ -41,7 +41,16 @@ def ref_coupled(Q_A, Q_D, R_A=1.0, R_D=1.0, T=T, S_A=None, S_D=None, alpha_of=No
                         (np.zeros((6, 6)) if S_D is None else S_D).ravel()))
     knots = [t0 + T] + sorted((b for b in breaks if t0 < b < t0 + T), reverse=True) + [t0]
     for a, b in zip(knots[:-1], knots[1:]):
-        sol = solve_ivp(f, (a, b), y, method="DOP853", rtol=rtol, atol=atol)
+        # alpha of each segment from inside it: at a knot where alpha jumps, its value on the other
+        # side is not this segment's (solve_ivp's first evaluation is at the knot itself)
+        inside = (b + 1e-12 * (a - b), a - 1e-12 * (a - b))
+
+        def g(s, y, lo=min(inside), hi=max(inside)):
+            return f(min(max(s, lo), hi), y)
+
+        sol = solve_ivp(g, (a, b), y, method="DOP853", rtol=rtol, atol=atol)
+        if not sol.success:  # never a silent reference: solve_ivp keeps the last point it reached
+            raise RuntimeError(f"reference solve_ivp from {a} to {b} failed: {sol.message}")
         y = sol.y[:, -1]
     return y[:36].reshape(6, 6), y[36:].reshape(6, 6)
 

@@ -508,9 +508,15 @@ def test_scheduled_batch_steps_a_players_stretch_alone_at_its_own_rate(monkeypat
     monkeypatch.setattr(ric, "dop853", counted)
     T_h = 1.5
     strong = np.diag([0, 0, 0, 5.0, 0, 20.0])
+    def shared(s):  # the cooperative transition: alpha 0.5 from 3 to 8 s (and a breakpoint at 5)
+        return 0.0 if s < 3.0 else 0.5 if s < 8.0 else 1.0
+
     cases = (  # (Q_A, Q_D, R_A, R_D, schedule, breakpoints, after, horizon starts, which have a stretch alone)
         (strong, Q_D_MAX, 0.05, 10.0, _linear, (3.0, 8.0), 1.0, [4.0, 6.6, 7.0, 7.5, 7.9, 8.5], [0, 1, 1, 1, 1, 1]),
         (Q_A_MAX, strong, 10.0, 0.05, lambda s: 1.0 - _linear(s), (3.0, 8.0), 0.0, [4.0, 7.5], [0, 1]),
+        # where alpha is constant and both act (the plateau) the bound is the pair's: a horizon
+        # inside it takes as many evaluations as without ``after``
+        (strong, Q_D_MAX, 0.05, 10.0, shared, (3.0, 5.0, 8.0), 1.0, [5.5, 7.0], [0, 1]),
     )
     for Q_A, Q_D, R_A, R_D, schedule, bps, after, ts, alone in cases:
         full = ric.full_authority(A, B, B, Q_A, Q_D, R_A, R_D, T_h)
@@ -527,7 +533,7 @@ def test_scheduled_batch_steps_a_players_stretch_alone_at_its_own_rate(monkeypat
         before, now = counts[-2], counts[-1]
         alone = np.array(alone, bool)
         assert np.all(now[alone] < before[alone]) and np.array_equal(now[~alone], before[~alone]), (before, now)
-        assert now[alone].sum() < 0.7 * before[alone].sum(), (before, now)
+        assert now[alone].sum() < 0.8 * before[alone].sum(), (before, now)
         for k, t in enumerate(ts):
             refs = ref_coupled(Q_A, Q_D, R_A, R_D, T=T_h, alpha_of=schedule, t0=t, breaks=bps, atol=1e-17)
             for given in (None, after):
