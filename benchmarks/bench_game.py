@@ -24,11 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
-import subprocess
-import tarfile
-import tempfile
 import sys
 import time
 from pathlib import Path
@@ -36,9 +32,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-# --root DIR: the solver (fmus/) of another revision, extracted by --before
-_root = sys.argv[sys.argv.index("--root") + 1] if "--root" in sys.argv else str(ROOT)
-sys.path.insert(0, _root)
+
+from revision import measure_at, solver_root  # noqa: E402  (benchmarks/revision.py)
+
+sys.path.insert(0, solver_root())  # --root DIR: the solver (fmus/) of another revision, for --before
 
 from fmus.common.player import PlayerCore, PlayerParams, transition_schedule  # noqa: E402
 from fmus.common.transition import TransitionParams  # noqa: E402
@@ -149,16 +146,7 @@ def line(label: str, r: dict, n: int) -> str:
 
 def before(rev: str, n: int, paper_vehicle: bool = False, strategy: str = "linear") -> dict:
     """:func:`measure` with the solver of git revision ``rev`` (its fmus/ in a temporary dir)."""
-    with tempfile.TemporaryDirectory() as tmp:
-        archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "fmus"], check=True,
-                                 capture_output=True).stdout
-        with tarfile.open(fileobj=__import__("io").BytesIO(archive)) as tar:
-            tar.extractall(tmp, filter="data")
-        res = subprocess.run([sys.executable, __file__, "--n", str(n), "--json", "--root", tmp,
-                              "--strategy", strategy]
-                             + (["--paper-vehicle"] if paper_vehicle else []),
-                             check=True, capture_output=True, text=True, env={**os.environ})
-        return json.loads(res.stdout)
+    return measure_at(rev, __file__, ["--n", n, "--strategy", strategy] + (["--paper-vehicle"] if paper_vehicle else []))
 
 
 def main(argv=None) -> int:

@@ -19,21 +19,17 @@ second, and the slowest eight.
 from __future__ import annotations
 
 import argparse
-import io
 import json
-import os
 import statistics
-import subprocess
 import sys
-import tarfile
-import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-# --root DIR: the solver (fmus/) of another revision, extracted by --before
-_root = sys.argv[sys.argv.index("--root") + 1] if "--root" in sys.argv else str(ROOT)
-sys.path.insert(0, _root)
+
+from revision import measure_at, solver_root  # noqa: E402  (benchmarks/revision.py)
+
+sys.path.insert(0, solver_root())  # --root DIR: the solver (fmus/) of another revision, for --before
 sys.path.insert(1, str(ROOT / "tests" / "reliability"))
 
 from fmus.common import gainmap, riccati  # noqa: E402
@@ -92,14 +88,7 @@ def measure(draws: int) -> list[dict]:
 
 def before(rev: str, draws: int) -> list[dict]:
     """:func:`measure` with the solver of git revision ``rev`` (its fmus/ in a temporary dir)."""
-    with tempfile.TemporaryDirectory() as tmp:
-        archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "fmus"], check=True,
-                                 capture_output=True).stdout
-        with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
-            tar.extractall(tmp, filter="data")
-        res = subprocess.run([sys.executable, __file__, "--draws", str(draws), "--json", "--root", tmp],
-                             check=True, capture_output=True, text=True, env={**os.environ})
-        return json.loads(res.stdout)
+    return measure_at(rev, __file__, ["--draws", draws])
 
 
 def summary(label: str, rows: list[dict]) -> str:

@@ -180,7 +180,8 @@ class _Piecewise:
                     return float(np.max(check_errors(c)[1]))
 
                 c = _cheb_coeffs(vals[nodes])
-                e = check_error(c)
+                u_checked, errors = check_errors(c)
+                e = float(np.max(errors))
                 if e < tol:
                     done.append((a, b, kind, c))
                     self.max_error = max(self.max_error, e)
@@ -218,8 +219,7 @@ class _Piecewise:
                     if kind != "plain":  # a singular end: its child at the end keeps 1/16
                         mid = a + (b - a) / 16 if a == lo else b - (b - a) / 16
                     elif chase < 0.5:  # the error at an end: a layer there, cut close to it
-                        u, es = check_errors(c)
-                        worst = float(u[np.argmax(es)])
+                        worst = float(u_checked[np.argmax(errors)])
                         if abs(worst) > CHASE_EDGE and chase * (b - a) >= min_width:
                             mid = a + chase * (b - a) if worst < 0 else b - chase * (b - a)
                     points = solved(p) if kind == "plain" else None
@@ -312,10 +312,14 @@ def cache_put(cache: "collections.OrderedDict", key, value, size: int = _GAIN_MA
     cache[key] = value
     while len(cache) > size:
         cache.popitem(last=False)
+def source_digest(*names: str) -> bytes:
+    """A digest of the source of these modules of this package (``"riccati"`` ...): part of a
+    process cache's key, so that what another version of that code made is never reused."""
+    return hashlib.sha256(b"".join((Path(__file__).parent / f"{name}.py").read_bytes() for name in names)).digest()
+
+
 #: the solver's own code: a map built by another version of it is never reused
-_SOLVER_DIGEST = hashlib.sha256(b"".join(
-    (Path(__file__).parent / f"{name}.py").read_bytes() for name in ("dop853", "riccati", "game", "gainmap")
-)).digest()
+_SOLVER_DIGEST = source_digest("dop853", "riccati", "game", "gainmap")
 
 
 def _gain_map_key(game: "Game", mode: str, tol: float, rtol: float) -> bytes:

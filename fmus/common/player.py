@@ -34,10 +34,8 @@ few microseconds and is exact to that tolerance; it is *not* a coarse table.
 from __future__ import annotations
 
 import collections
-import hashlib
 import math
 import sys
-from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 import attrs
@@ -45,7 +43,7 @@ import numpy as np
 
 from .errors import ParameterError
 from .errors import GameSolverError
-from .gainmap import MAP_TOL, GainMap, ScheduleGainMap, cache_get, cache_put
+from .gainmap import MAP_TOL, GainMap, ScheduleGainMap, cache_get, cache_put, source_digest
 from .game import Game
 from .sampled import SampledLoop, check_loop
 from .vehicle_data import N_STATES, STATE_NAMES, VehicleParams
@@ -267,10 +265,10 @@ class PlayerCore:
 _LOOPS: "collections.OrderedDict[tuple, SampledLoop]" = sys.__dict__.setdefault(
     "_takeover_sampled_loops", collections.OrderedDict())
 #: the check's own code: a loop checked by another version of it is never reused
-_SAMPLED_DIGEST = hashlib.sha256(Path(__file__).with_name("sampled.py").read_bytes()).digest()
+_SAMPLED_DIGEST = source_digest("sampled")
 #: the transitions' code, part of a scheduled map's name: a map of another version's schedule is
 #: never reused
-_TRANSITION_DIGEST = hashlib.sha256(Path(__file__).with_name("transition.py").read_bytes()).digest()
+_TRANSITION_DIGEST = source_digest("transition")
 
 
 def _undetected_modes(A: np.ndarray, Q: np.ndarray):
