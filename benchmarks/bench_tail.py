@@ -9,7 +9,8 @@ The games are the scheduled draws (solver 2) among the first ``--draws`` in-proc
 tests/reliability/test_properties.py: seeded, so the same games in every run, with the vehicle
 data drawn too (x0.5-2, v 10-50 m/s), every weight 0 or up to 50, R 0.05-20, horizon 0.3-3 s,
 a transition known in advance. Each is built from scratch as the driver's player core (the
-process cache cleared). Per game: the wall time, a modelled cost that does not depend on the
+process cache cleared) for a run of the FMUs' default experiment, 0 to 10 s (a revision whose
+core takes no run span builds its map over all times). Per game: the wall time, a modelled cost that does not depend on the
 machine's load (30 us per call of the right-hand side plus 1.24 us per member it evaluates,
 both counted: the figures of numpy on this kind of machine), the map's exact solves, the rate of
 the equations' fastest mode, and whether the 10 ms step samples the game's loop unstably (the
@@ -19,6 +20,7 @@ second, and the slowest eight.
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import statistics
 import sys
@@ -41,6 +43,7 @@ from test_properties import Draws, parameters  # noqa: E402  (the property test'
 STATES = ("beta", "psi_dot", "psi", "y", "delta", "delta_dot")
 VEHICLE = ("M", "Jz", "lf", "lr", "Cf", "Cr", "i_s", "Js", "Cs", "Ds", "v")
 PER_CALL, PER_MEMBER = 30e-6, 1.24e-6  # s: numpy's cost per call of the right-hand side and per member
+RUN = {"span": (0.0, 10.0)} if "span" in inspect.signature(PlayerCore).parameters else {}  # the default run
 
 
 def games(draws: int):
@@ -74,7 +77,7 @@ def measure(draws: int) -> list[dict]:
         gainmap._GAIN_MAPS.clear()
         counts[:] = [0, 0]
         t0 = time.perf_counter()
-        core = PlayerCore("D", params, transition=transition)
+        core = PlayerCore("D", params, transition=transition, **RUN)
         wall = time.perf_counter() - t0
         g = core.game
         full = riccati.full_authority(g.A, g.B_A, g.B_D, g.Q_A_max, g.Q_D_max, g.R_A, g.R_D, g.T,

@@ -23,7 +23,7 @@ import numpy as np
 
 from .errors import GameSolverError
 from .game import Continuation, Game
-from .riccati import full_authority, solve_scheduled_batch, vectorised_schedule
+from .riccati import FullAuthority, full_authority, solve_scheduled_batch, vectorised_schedule
 
 __all__ = ["GainMap", "ScheduleGainMap", "MAP_TOL", "BUILD_RTOL", "SCHEDULE_RTOL"]
 
@@ -526,6 +526,17 @@ class GainMap:
         return (f_D * (T @ self._coef_D[i])).reshape(self._shape_D)
 
 
+def _covered(t_lo: float, t_hi: float, span: Optional[tuple]) -> Optional[tuple]:
+    """The part of ``[t_lo, t_hi]`` that a run over ``span = (start, stop)`` can ask for (padded
+    by 1e-9 s per second of time against the rounding of a host's clock), None if none."""
+    if span is None:
+        return (t_lo, t_hi)
+    start, stop = span
+    lo = max(t_lo, float(start) - 1e-9 * max(1.0, abs(float(start))))
+    hi = t_hi if stop is None else min(t_hi, float(stop) + 1e-9 * max(1.0, abs(float(stop))))
+    return (lo, hi) if hi - lo > 1e-9 * max(1.0, abs(lo), abs(hi)) else None
+
+
 class ScheduleGainMap:
     """``t -> (K_A, K_D)`` for a horizon whose weights follow a known schedule ``alpha(s)``.
 
@@ -539,20 +550,29 @@ class ScheduleGainMap:
     floor, 1e-2, keeps the measure meaningful where a gain rises from exactly zero when the
     transition enters the horizon, and matches the tolerance the build's solves are integrated
     to). The constant ends are solved with the pieces' first batch, to the build's tolerance.
+
+    ``span``: ``(start, stop)`` of the run that will ask for the gains (``stop`` None: open),
+    or None (any time). The interpolant then covers ``[t_lo, t_hi]`` only where the run can
+    ask (:attr:`covered`): a horizon ``T`` longer than ``t_S`` starts the map before the run,
+    and a run may stop before ``t_E``. A time outside the covered range and inside
+    ``(t_lo, t_hi)`` (a host that goes back before its start) is solved exactly at each call.
     """
 
     def __init__(self, game: Game, schedule: Callable, breakpoints: Sequence[float],
                  tol: float = MAP_TOL, floor: float = 1e-2, frozen: Optional["GainMap"] = None,
-                 rtol: float = SCHEDULE_RTOL, schedule_id: Optional[str] = None):
+                 rtol: float = SCHEDULE_RTOL, schedule_id: Optional[str] = None,
+                 span: Optional[tuple] = None):
         if not breakpoints:
             raise ValueError("a scheduled horizon needs the schedule's breakpoints (e.g. t_S, t_E)")
         self.game, self.tol = game, tol
+        self._rtol, self._floor = rtol, floor
         self.alpha = vectorised_schedule(schedule)
         bps = sorted(set(float(b) for b in breakpoints))
         self.breakpoints = bps
         T = game.T
         knots = sorted(set([b - T for b in bps] + bps))
         self.t_lo, self.t_hi = knots[0], knots[-1]
+        covered = _covered(self.t_lo, self.t_hi, span)
         self._shape = (game.n,) if game.single_input else None
         d_A = game.G_A.shape[0] * game.n
         self._d_A = d_A
@@ -560,19 +580,23 @@ class ScheduleGainMap:
         # the verified map is cached per process like GainMap's (both players of a run, and every
         # run of that driver, play the same game), else (any callable) it is built every time
         self.key = None if schedule_id is None or frozen is not None else _gain_map_key(
-            game, f"scheduled|{schedule_id}|{bps!r}|{floor!r}", tol, rtol)
+            game, f"scheduled|{schedule_id}|{bps!r}|{floor!r}|{covered!r}", tol, rtol)
         cached = None if self.key is None else cache_get(_GAIN_MAPS, self.key)
         self.from_cache = cached is not None  #: built by an earlier instance in this process
         if cached is not None:
             self.K_before, self.K_after = np.array(cached["K_before"]), np.array(cached["K_after"])
-            self._interp = _Piecewise.from_data(cached["interp"])
-            # an exact piece (none for the games tried) is solved at each call, as by the map built
-            self._exact = self._exact_solver(rtol, floor)[0] if self._interp.n_exact else None
+            self._full = cached["full"]
+            self._interp = None if cached["interp"] is None else _Piecewise.from_data(cached["interp"])
             self._set_counts()
             return
 
-        exact, full = self._exact_solver(rtol, floor)
-        self._exact = exact
+        # each player's size with full authority and the equations' rates, as plain numbers kept in
+        # the cache too: a map built and one from the cache have the same attributes (an FMU state
+        # holds the map, and one holding a function where the other holds None could not be read)
+        full = full_authority(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max, game.R_A,
+                              game.R_D, T, game.S_A_max, game.S_D_max)
+        self._full = tuple(full)
+        exact = self._exact
 
         # the constant ends: every member of the horizon sees one constant alpha; without a frozen
         # map they are solved as two more members of the first round's batch
@@ -591,41 +615,49 @@ class ScheduleGainMap:
                 ends.clear()
             return np.split(values, np.cumsum([len(t) for t in ts])[:-1])
 
-        # the knots that bound smooth stretches of K(t); each player's size over the whole map (the
-        # floor's reference): its gain with full authority
-        inner = [k for k in knots[1:-1] if k - knots[0] > 1e-12 * max(1.0, abs(k))]
-        sizes = list(full.gains)
-        levels = _LEVELS["finite"]
-        self._interp = _Piecewise(solve_requests, self.t_lo, self.t_hi, _normwise_error(d_A, floor, sizes), tol,
-                                  min_width=1e-6 * (self.t_hi - self.t_lo), breaks=inner, **levels,
-                                  last_checks=levels["m_max"] // 6, chase=CHASE)  # as many as the level below
+        # the knots that bound smooth stretches of K(t) inside the covered range; each player's size
+        # over the whole map (the floor's reference): its gain with full authority
+        self._interp = None
+        if covered is None:  # the run asks for the constant ends alone
+            if ends:
+                solve_requests([])
+        else:
+            lo, hi = covered
+            # (a knot within the covered range's padding of its end would cut a sliver of a piece)
+            inner = [k for k in knots[1:-1] if lo + 4e-9 * max(1.0, abs(k)) < k < hi - 4e-9 * max(1.0, abs(k))]
+            sizes = list(full.gains)
+            levels = _LEVELS["finite"]
+            self._interp = _Piecewise(solve_requests, lo, hi, _normwise_error(d_A, floor, sizes), tol,
+                                      min_width=1e-6 * (self.t_hi - self.t_lo), breaks=inner, **levels,
+                                      last_checks=levels["m_max"] // 6, chase=CHASE)  # as many as the level below
         if self.key is not None:
-            cache_put(_GAIN_MAPS, self.key, {"interp": self._interp.data(), "K_before": np.array(self.K_before),
+            cache_put(_GAIN_MAPS, self.key, {"interp": None if self._interp is None else self._interp.data(),
+                                             "full": self._full,
+                                             "K_before": np.array(self.K_before),
                                         "K_after": np.array(self.K_after)})
         self._set_counts()
 
-    def _exact_solver(self, rtol: float, floor: float):
-        """``(exact, full)``: the exact scheduled solve ``ts -> gains`` the map is built and checked
-        on, and each player's solve with full authority (its sizes and the equations' rate)."""
+    def _exact(self, ts) -> np.ndarray:
+        """The exact scheduled solve ``ts -> gains`` the map is built and checked on."""
         game, T, bps = self.game, self.game.T, self.breakpoints
         after = float(self.alpha(np.array([bps[-1]]))[0])  # constant from the last breakpoint on (class docstring)
-        full = full_authority(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max, game.R_A,
-                              game.R_D, T, game.S_A_max, game.S_D_max)
+        P_A, P_D = solve_scheduled_batch(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max, game.R_A,
+                                         game.R_D, ts, T, self.alpha, bps, game.S_A_max, game.S_D_max,
+                                         rtol=self._rtol, floor=self._floor / 10,  # a tenth: the solves stay
+                                         full=FullAuthority(*self._full), after=after)  # well inside the measure
+        return np.hstack(((game.G_A @ P_A).reshape(len(ts), -1), (game.G_D @ P_D).reshape(len(ts), -1)))
 
-        def exact(ts):
-            P_A, P_D = solve_scheduled_batch(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max,
-                                              game.R_A, game.R_D, ts, T, self.alpha, bps,
-                                              game.S_A_max, game.S_D_max, rtol=rtol, floor=floor / 10,  # a tenth:
-                                              full=full, after=after)  # the solves stay well inside the measure
-            return np.hstack(((game.G_A @ P_A).reshape(len(ts), -1), (game.G_D @ P_D).reshape(len(ts), -1)))
-
-        return exact, full
+    @property
+    def covered(self) -> Optional[tuple]:
+        """``(lo, hi)``: the times the interpolant covers (all of ``[t_lo, t_hi]`` without a
+        ``span``), or None (the run asks for the constant ends alone)."""
+        return None if self._interp is None else (self._interp.lo, self._interp.hi)
 
     def _set_counts(self) -> None:
         it = self._interp
-        self.max_error, self.n_solves = it.max_error, it.n_solves
-        self.pieces = it.coeffs
-        self.n_exact = it.n_exact
+        self.max_error, self.n_solves = (0.0, 2) if it is None else (it.max_error, it.n_solves)
+        self.pieces = [] if it is None else it.coeffs
+        self.n_exact = 0 if it is None else it.n_exact
 
     def __call__(self, t: float):
         """``(K_A, K_D)`` at time ``t`` [s] (the horizon ``[t, t + T]``)."""
@@ -636,8 +668,8 @@ class ScheduleGainMap:
             K = self.K_after
         else:
             it = self._interp
-            i = it.piece(t)
-            if it.coeffs[i] is None:
+            i = None if it is None or not it.lo <= t <= it.hi else it.piece(t)
+            if i is None or it.coeffs[i] is None:  # outside the run's times, or an exact piece
                 K = self._exact(np.array([t]))[0]
             else:
                 K = it.basis(i, it.plain_u(i, t)) @ it.coeffs[i]

@@ -170,11 +170,15 @@ class PlayerCore:
     Raises :class:`ParameterError` for invalid parameters and
     :class:`fmus.common.game.GameSolverError` when the game has no solution of the kind asked
     (e.g. no stabilising infinite-horizon solution).
+
+    ``span``: ``(start, stop)`` [s] of the run (``stop`` None: open), or None: with
+    ``solver = 2`` the scheduled map is built for the times the run can ask for only
+    (:class:`ScheduleGainMap`); any other time is still right, solved exactly at each call.
     """
 
     def __init__(self, role: str, params: Optional[PlayerParams] = None, *,
                  schedule: Optional[Callable] = None, breakpoints: Sequence[float] = (),
-                 transition=None, tol: float = MAP_TOL):
+                 transition=None, tol: float = MAP_TOL, span: Optional[tuple] = None):
         if role not in ROLES:
             raise ParameterError("role", role, "must be 'A' (ADAS) or 'D' (driver)", kind="argument")
         self.role = role
@@ -195,7 +199,8 @@ class PlayerCore:
                 raise ParameterError("schedule", None, "solver = 2 (scheduled horizon) needs the "
                                      "transition's schedule alpha(t)", kind="argument")
             self.schedule = schedule
-            self.schedule_map = ScheduleGainMap(self.game, schedule, breakpoints, tol=tol, schedule_id=schedule_id)
+            self.schedule_map = ScheduleGainMap(self.game, schedule, breakpoints, tol=tol, schedule_id=schedule_id,
+                                                span=span)
         else:
             if self.mode == "infinite":
                 _check_detectable(self.game)
@@ -245,7 +250,8 @@ class PlayerCore:
                 points = [(f"alpha = {a:g}", stack(self.gains(0.0, a))) for a in np.linspace(0.0, 1.0, 11)]
             else:
                 sm = self.schedule_map
-                times = [sm.t_lo - 1.0, *np.linspace(sm.t_lo, sm.t_hi, 41), sm.t_hi + 1.0]
+                inside = [] if sm.covered is None else np.linspace(*sm.covered, 41)  # the run's times
+                times = [sm.t_lo - 1.0, *inside, sm.t_hi + 1.0]
                 points = [(f"t = {t:.4g} s", stack(sm(t))) for t in times]
             loop = check_loop(game.A, B, points, h)
             if shared is not None:

@@ -104,6 +104,7 @@ class PlayerSlave(Slave):
         self.output(self.OUTPUT, "N.m", f"{self.WHO}'s torque on the steering wheel, "
                     f"-K_{self.ROLE} (x - x_ref)", depends_on=INPUTS, getter=lambda: self._outputs()[0])
         self.clock = TickClock(0.0)
+        self._span_start = self._span_stop = None  # the experiment's start and stop, once set up
         self._cached = None  # the outputs for the current inputs and time, once computed
         self._cached_at = -1.0  # ... at this input generation
         self._loop_h = None  # the longest step the sampled loop was checked for
@@ -111,6 +112,10 @@ class PlayerSlave(Slave):
     # ------------------------------------------------------------------ FMI side
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.clock.reset(start_time)
+        # the run's times: a scheduled map is built for them alone (PlayerCore's span); two plain
+        # values, so that a state's own are set before its core is rebuilt (_state_from_decoded)
+        self._span_start = float(start_time)
+        self._span_stop = None if stop_time is None else float(stop_time)
         self._cached = None
 
     def _vector(self, prefix: str) -> tuple:
@@ -129,12 +134,22 @@ class PlayerSlave(Slave):
                                           t_E=float(self.t_E), k=float(self.k),
                                           lam=float(getattr(self, "lambda")))
         try:
-            core = PlayerCore(self.ROLE, params, transition=transition)
+            core = PlayerCore(self.ROLE, params, transition=transition, span=self._run_span())
         except GameSolverError as e:
             raise ParameterError("solver", int(self.solver), str(e)) from e
         self._cached = None
         self._loop_h = None  # a new game: its sampled loop is checked at its first step
         return core
+
+    def _run_span(self):
+        """``(start, stop)`` of the experiment for the scheduled map, or None (every time) where
+        they are not set up or not a span (from a host or a state's bytes: never trusted)."""
+        start, stop = self._span_start, self._span_stop
+        if type(start) is not float or not math.isfinite(start):
+            return None
+        if stop is not None and (type(stop) is not float or not math.isfinite(stop) or stop < start):
+            return None
+        return (start, stop)
 
     def _fresh(self) -> bool:
         """Whether the cached torque is the one of the current inputs and time."""

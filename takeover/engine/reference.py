@@ -79,8 +79,9 @@ class Algorithm1:
                                            **{n: float(ar[n]) for n, *_ in LIMITS}).validate()
         pa, ta = _player(values["AdasPlayer"])
         pd, td = _player(values["DriverPlayer"])
-        self.adas = PlayerCore("A", pa, transition=ta)
-        self.driver = PlayerCore("D", pd, transition=td)
+        # simulate's runs start at 0 (the FMUs' clock from 0); their stop is not known here
+        self.adas = PlayerCore("A", pa, transition=ta, span=(0.0, None))
+        self.driver = PlayerCore("D", pd, transition=td, span=(0.0, None))
         dr = values["DriverPlayer"]
         self.human = HumanParams(**{n: (int if HUMAN_FIELDS[n][4] == "Integer" else float)(dr[n])
                                     for n in HUMAN_FIELDS}, t_S=float(dr["t_S"])).validate()

@@ -109,7 +109,10 @@ def _inputs(name: str, fmu, t: float) -> dict:
 
 
 PARAMETERS = {"Arbiter": {"strategy": 5, "t_S": 0.3, "t_E": 0.8}, "Track": {"maneuver": 1, "t_start": 0.2,
-                                                                          "dlc_duration": 0.4}}
+                                                                          "dlc_duration": 0.4},
+              # the scheduled horizon (its verified map is part of the state): a sigmoid from 0.3 s
+              # to 0.8 s, which the 1.5 s horizon sees from the start
+              "DriverPlayer scheduled": {"solver": 2, "strategy": 3, "t_S": 0.3, "t_E": 0.8}}
 
 
 def _drive(name, fmu, k0, k1, h=0.01):
@@ -124,17 +127,18 @@ def _drive(name, fmu, k0, k1, h=0.01):
     return np.array(rows)
 
 
-@pytest.mark.parametrize("name", MODELS)
-def test_state_set_into_a_fresh_instance_continues_identically(built_fmus, name):
+@pytest.mark.parametrize("case", MODELS + ("DriverPlayer scheduled",))
+def test_state_set_into_a_fresh_instance_continues_identically(built_fmus, case):
     """Rollback in one instance, and a deserialised state set into fresh instances: one
     initialized with other (default) parameters, and one only instantiated, which the state
     brings to where it was taken in the FMI call sequence (as a Reference FMU's whole
     ModelInstance does). All continue identically."""
+    name = case.split()[0]
     a = open_fmu(built_fmus[name], f"{name}_a")
     b = open_fmu(built_fmus[name], f"{name}_b")
     c = open_fmu(built_fmus[name], f"{name}_c")
     try:
-        a.initialize(**PARAMETERS.get(name, {}))
+        a.initialize(**PARAMETERS.get(case, {}))
         _drive(name, a, 0, 50)
         st = a.slave.getFMUstate()
         blob = a.slave.serializeFMUstate(st)

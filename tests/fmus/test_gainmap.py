@@ -426,6 +426,44 @@ def test_schedule_gain_map_of_a_ramp_before_inside_and_after():
             assert np.abs(K - gain(r)).max() <= 1e-7 * max(np.abs(gain(r)).max(), 1e-2 * size), t
 
 
+def test_schedule_gain_map_covers_the_runs_times_only():
+    """With the run's ``span``, the interpolant covers only the times the run can ask for: a
+    run from 0 of a ramp from t_S = 1 (T = 1.5, so the gain moves from -0.5 on) that stops at
+    4.5, before t_E = 6. Inside, the gains are those of the map over all times (both within
+    their tolerance of the solve_ivp reference); outside the covered range (a host that goes
+    back before its start) each call is the exact solve; fewer solves are needed. A run that
+    starts after t_E asks for the constant gain alone: the two constant ends are all it
+    solves, and a call inside the transition is still the exact solve."""
+    def ramp(s):
+        return min(1.0, max(0.0, (s - 1.0) / 5.0))
+
+    game = Game(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 1.0, T)
+    full = ScheduleGainMap(game, ramp, (1.0, 6.0))
+    run = ScheduleGainMap(game, ramp, (1.0, 6.0), span=(0.0, 4.5))
+    assert (run.t_lo, run.t_hi) == (full.t_lo, full.t_hi) == (1.0 - T, 6.0)
+    assert run.covered == pytest.approx((0.0, 4.5), abs=1e-8) and full.covered == (1.0 - T, 6.0)
+    assert run.n_exact == full.n_exact == 0
+    assert run.n_solves < full.n_solves  # measured: 80 against 120 (two pieces of 27 nodes, not three)
+
+    def within(K_pair, t, tol=1e-7):
+        r_A, r_D = ref_coupled(Q_A_MAX, Q_D_MAX, alpha_of=ramp, t0=t, breaks=(1.0, 6.0))
+        return all(np.abs(K - gain(r)).max() <= tol * max(np.abs(gain(r)).max(), 1e-2 * size)
+                   for K, r, size in zip(K_pair, (r_A, r_D), (45.0, 59.0)))
+
+    for t in (0.0, 0.7, 1.0, 2.2, 3.1, 4.5):  # the run's times
+        assert within(run(t), t), t
+        assert all(np.abs(a - b).max() <= 2e-8 * max(np.abs(b).max(), 0.45) for a, b in zip(run(t), full(t)))
+    for t in (-0.3, 5.2):  # not the run's: the exact solve at each call
+        assert within(run(t), t), t
+    for t in (-2.0, 7.0):  # the constant ends
+        assert all(np.array_equal(a, b) for a, b in zip(run(t), full(t)))
+
+    late = ScheduleGainMap(game, ramp, (1.0, 6.0), span=(6.5, None))
+    assert late.covered is None and late.n_solves == 2 and late.pieces == []
+    assert all(np.array_equal(a, b) for a, b in zip(late(6.5), full(6.5)))
+    assert within(late(3.0), 3.0)
+
+
 def test_piecewise_coefficients_are_numpys_chebyshev_interpolant():
     """One piece of 9 first-kind nodes: its coefficients are those of numpy's interpolant of
     degree 8 at the first-kind points (``chebinterpolate``), the degree reported 8, the solves

@@ -6,7 +6,9 @@ solve_continuous_are where one player is silent.
 """
 from __future__ import annotations
 
+import json
 import math
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -162,6 +164,52 @@ def test_scheduled_horizon_anticipates_the_transition(player_fmus):
             fmu.slave.doStep(t, 0.01)
     finally:
         fmu.close()
+
+
+def _scheduled_facade(start, stop):
+    from fmus.driver_player.driver_player_fmu import DriverPlayer
+
+    fmu = DriverPlayer(instance_name="d", resources=str(ROOT / "fmus" / "driver_player"), visible=False)
+    fmu.setup_experiment(start, stop)
+    fmu.enter_initialization_mode()
+    fmu.solver, fmu.strategy, fmu.t_S, fmu.t_E = 2, 1, 3.0, 8.0
+    fmu.exit_initialization_mode()
+    assert fmu.failed is None
+    return fmu
+
+
+def test_the_scheduled_map_covers_the_experiment_and_a_state_brings_its_own():
+    """The player builds its scheduled map for the times of its experiment (fmi2SetupExperiment's
+    start and stop). A state taken in one run restores into an instance set up for other times
+    with the map of the run it was taken in (before, a state of a scheduled player that had built
+    its map could not be read back where the map came from the process cache: "a function where
+    this FMU has NoneType"). A forged span in the bytes builds no other map: the restored core
+    is the state's. Every instance's torque is the solve_ivp reference's."""
+    from fmus.common import state_codec
+    from fmus.common.fmi import Slave
+
+    def linear(s):
+        return min(max((s - 3.0) / 5.0, 0.0), 1.0)
+
+    K_D = reference_gains(Q_A, Q_D, alpha_of=linear, t0=1.6, breaks=(3.0, 8.0))[1]
+    e = tracking_error()
+    first = _scheduled_facade(1.6, 3.0)
+    assert first.core.schedule_map.covered == pytest.approx((1.6, 3.0), abs=1e-8)
+    data = Slave._fmu_state_to_bytes(first._get_fmu_state())
+    assert first._fmu_state_from_bytes(data) is not None  # its own state, its map from the cache now
+    other = _scheduled_facade(5.0, None)
+    assert other.core.schedule_map.covered == pytest.approx((5.0, 8.0), abs=1e-8)
+    _, _, n = struct.unpack_from("<16sII", data)
+    head, arrays = json.loads(data[24:24 + n]), data[24 + n:]
+    for start in (1.6, 1e308, "1.6", None, math.nan):  # the state's own, then forged ones
+        head["state"]["_span_start"] = start
+        text = json.dumps(head).encode()
+        forged = struct.pack("<16sII", state_codec.MAGIC, state_codec.FORMAT, len(text)) + text + arrays
+        other._set_fmu_state(other._fmu_state_from_bytes(forged))
+        assert not [m for m in other.log_queue if m.status.name == "error"], start
+        assert other.core.schedule_map.covered == pytest.approx((1.6, 3.0), abs=1e-8), start
+        assert other.compute(e, 0.0)[0] == pytest.approx(-float(K_D @ e), rel=1e-7), start
+    assert first.compute(e, 0.0)[0] == pytest.approx(-float(K_D @ e), rel=1e-7)
 
 
 def test_non_finite_input_fails_step_and_read_naming_the_input(player):
