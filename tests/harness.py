@@ -19,6 +19,34 @@ from fmpy.fmi1 import FMICallException
 
 ROOT = Path(__file__).resolve().parents[1]
 
+#: both players on the scheduled horizon of a sigmoid transition: our master's overrides, the
+#: same values as :func:`scheduled_ssp` packs for a foreign host
+SCHEDULED = {"strategy": 3, "AdasPlayer.solver": 2, "DriverPlayer.solver": 2}
+
+
+def scheduled_ssp(folder: Path) -> Path:
+    """The system with :data:`SCHEDULED`'s values, packed as ``folder/scheduled.ssp`` by
+    build/pack_ssp.py: a copy of the system's own files, the strategy set in transition.ssv
+    (the Arbiter's and both players') and the solver in weights.ssv (the players')."""
+    import subprocess
+    import sys
+
+    system = ROOT / "takeover" / "systems" / "takeover"
+    for f in system.iterdir():
+        shutil.copy(f, folder / f.name)
+    transition = (folder / "transition.ssv").read_text()
+    old = '<ssv:Parameter name="strategy"><ssv:Integer value="5"/>'
+    assert old in transition, "transition.ssv no longer sets the adaptive strategy"
+    (folder / "transition.ssv").write_text(transition.replace(old, old.replace('"5"', f'"{SCHEDULED["strategy"]}"')))
+    weights = (folder / "weights.ssv").read_text()
+    old = '<ssv:Parameter name="solver"><ssv:Integer value="0"/>'
+    assert old in weights, "weights.ssv no longer sets the receding horizon"
+    (folder / "weights.ssv").write_text(weights.replace(old, old.replace('"0"', f'"{SCHEDULED["DriverPlayer.solver"]}"')))
+    out = folder / "scheduled.ssp"
+    subprocess.run([sys.executable, str(ROOT / "build" / "pack_ssp.py"), "--ssd", str(folder / "SystemStructure.ssd"),
+                    "--out", str(out)], check=True, stdout=subprocess.DEVNULL)
+    return out
+
 
 @functools.lru_cache(maxsize=None)
 def build_module():

@@ -6,8 +6,9 @@ What Ecos lets a caller observe of a direct-feedthrough output differs from libc
 our recorder's sample: Ecos transfers the outputs to the inputs right after the step, and an
 output read afterwards is evaluated on the new inputs (no hook reads it in between: a
 listener's pre and post see the same). The players' torques (which depend on the inputs
-only) are then our values one tick later; the Arbiter's alpha depends on its time too and is
-not compared as a sample: what it did is in the Vehicle's trajectory, compared at every tick."""
+only) are then our values one tick later; the Arbiter's alpha, and with the scheduled horizon
+the players' torques, depend on their time too and are not compared as samples: what they did
+is in the Vehicle's trajectory, compared at every tick."""
 import os
 import subprocess
 import sys
@@ -20,6 +21,8 @@ import pytest
 
 if importlib.util.find_spec("ecospy") is None:  # (not imported here: it needs libtbb on the path)
     pytest.skip("ecospy is not installed (pip install ecospy tbb)", allow_module_level=True)
+from harness import SCHEDULED, scheduled_ssp  # noqa: E402
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 VENV_LIB = Path(sys.prefix) / "lib"  # where the tbb wheel puts libtbb.so.12
@@ -37,24 +40,35 @@ def run_ecos(ssp: Path, n: int, out: Path, mode: str = "record"):
 
 
 @pytest.mark.slow
-def test_ecos_equals_our_jacobi(runner, tmp_path):
+@pytest.mark.parametrize("case", ["system", "scheduled"])
+def test_ecos_equals_our_jacobi(runner, tmp_path, case):
+    """The system as it is, and with both players on the scheduled horizon (their verified maps
+    built in Ecos's process for its experiment)."""
     if not (VENV_LIB / "libtbb.so.12").exists():
         pytest.skip("libtbb.so.12 is not in the venv's lib/ (pip install tbb)")
-    ssp = ROOT / "build" / "out" / "takeover.ssp"
-    subprocess.run([sys.executable, str(ROOT / "build" / "pack_ssp.py")], check=True, stdout=subprocess.DEVNULL)
+    if case == "system":
+        ssp, overrides = ROOT / "build" / "out" / "takeover.ssp", {}
+        subprocess.run([sys.executable, str(ROOT / "build" / "pack_ssp.py")], check=True, stdout=subprocess.DEVNULL)
+    else:
+        ssp, overrides = scheduled_ssp(tmp_path), SCHEDULED
     out = tmp_path / "ecos.npz"
     result = run_ecos(ssp, 1000, out)
     assert result.returncode == 0, result.stderr
     ec = np.load(out)
-    ours = runner.run({}, ordering="jacobi")
+    ours = runner.run(overrides, ordering="jacobi")
     assert ours.ok
     states = [c for c in ours.record.columns if c.split(".")[0] in ("Vehicle", "Track") and c in ec.files]
     assert len(states) >= 9  # the six states and the three references
     for col in states:
         assert len(ec[col]) == 1001, col
         np.testing.assert_allclose(ours.record[col][:1001], ec[col], rtol=0, atol=1e-9, err_msg=col)
-    for col in ("AdasPlayer.T_A", "DriverPlayer.T_D"):  # sampled after Ecos's transfer: one tick on
+    # sampled after Ecos's transfer: one tick on (a scheduled player's torque depends on its time
+    # too, as the Arbiter's alpha does: what it did is in the Vehicle's trajectory, compared above)
+    for col in ("AdasPlayer.T_A", "DriverPlayer.T_D") if case == "system" else ():
         np.testing.assert_allclose(ours.record[col][1:1001], ec[col][:1000], rtol=0, atol=1e-9, err_msg=col)
         assert np.ptp(ec[col]) > 0.1, col  # the torques do move
     # the system's values, not the FMUs' defaults: the DLC (out by 3.5 m and back)
     assert np.max(ec["Track.y_ref"]) == pytest.approx(3.5) and abs(ec["Track.y_ref"][-1]) < 1e-9
+    if case == "scheduled":  # Ecos ran the scheduled players: not the receding ones of the same transition
+        receding = runner.run({"strategy": SCHEDULED["strategy"]}, ordering="jacobi")
+        assert np.abs(ec["Vehicle.delta"] - receding.record["Vehicle.delta"][:1001]).max() > 1e-2

@@ -8,18 +8,26 @@ import numpy as np
 import pytest
 
 pytest.importorskip("libcosimpy")
+from harness import SCHEDULED, scheduled_ssp  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.slow
-def test_libcosim_equals_our_jacobi(runner, tmp_path):
-    ssp = ROOT / "build" / "out" / "takeover.ssp"
-    subprocess.run([sys.executable, str(ROOT / "build" / "pack_ssp.py")], check=True, stdout=subprocess.DEVNULL)
+@pytest.mark.parametrize("case", ["system", "scheduled"])
+def test_libcosim_equals_our_jacobi(runner, tmp_path, case):
+    """The system as it is, and with both players on the scheduled horizon (their verified maps
+    built in libcosim's process for its experiment)."""
+    if case == "system":
+        ssp, overrides = ROOT / "build" / "out" / "takeover.ssp", {}
+        subprocess.run([sys.executable, str(ROOT / "build" / "pack_ssp.py")], check=True, stdout=subprocess.DEVNULL)
+    else:
+        ssp, overrides = scheduled_ssp(tmp_path), SCHEDULED
     out = tmp_path / "libcosim.npz"
     subprocess.run([sys.executable, str(ROOT / "tests" / "libcosim_child.py"), str(ssp), "1000", str(out)],
                    check=True, timeout=300, capture_output=True)
     lc = np.load(out)
-    ours = runner.run({}, ordering="jacobi")
+    ours = runner.run(overrides, ordering="jacobi")
     assert ours.ok
     compared = 0
     for col in ours.record.columns:
@@ -29,3 +37,7 @@ def test_libcosim_equals_our_jacobi(runner, tmp_path):
         compared += 1
     assert compared == len(ours.record.columns) >= 15
     assert np.max(np.abs(lc["Vehicle.y"])) > 1.0
+    if case == "scheduled":  # libcosim ran the scheduled players: not the receding ones of the same transition
+        receding = runner.run({"strategy": SCHEDULED["strategy"]}, ordering="jacobi")
+        steps = lc["DriverPlayer.T_D_nash#step"]
+        assert np.abs(lc["DriverPlayer.T_D_nash"] - receding.record["DriverPlayer.T_D_nash"][steps]).max() > 0.1
