@@ -10,12 +10,12 @@ tests/reliability/test_properties.py: seeded, so the same games in every run, wi
 data drawn too (x0.5-2, v 10-50 m/s), every weight 0 or up to 50, R 0.05-20, horizon 0.3-3 s,
 a transition known in advance. Each is built from scratch as the driver's player core (the
 process cache cleared) for a run of the FMUs' default experiment, 0 to 10 s (a revision whose
-core takes no run span builds its map over all times). Per game: the wall time, a modelled cost that does not depend on the
-machine's load (30 us per call of the right-hand side plus 1.24 us per member it evaluates,
-both counted: the figures of numpy on this kind of machine), the map's exact solves, the rate of
-the equations' fastest mode, and whether the 10 ms step samples the game's loop unstably (the
-players warn). Prints the median and the largest of both costs, how many games cost over a
-second, and the slowest eight.
+core takes no run span builds its map over all times). Per game: the wall time, a modelled
+cost that does not depend on the machine's load (30 us per call of the right-hand side plus
+1.24 us per member it evaluates, both counted: the figures of numpy on this kind of machine),
+the map's exact solves, the rate of the equations' fastest mode, and whether the 10 ms step
+samples the game's loop unstably (the players warn). Prints the median and the largest of both
+costs, how many games cost over a second, and the slowest eight.
 """
 from __future__ import annotations
 

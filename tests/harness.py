@@ -37,11 +37,13 @@ def scheduled_ssp(folder: Path) -> Path:
     transition = (folder / "transition.ssv").read_text()
     old = '<ssv:Parameter name="strategy"><ssv:Integer value="5"/>'
     assert old in transition, "transition.ssv no longer sets the adaptive strategy"
-    (folder / "transition.ssv").write_text(transition.replace(old, old.replace('"5"', f'"{SCHEDULED["strategy"]}"')))
+    strategy = old.replace('"5"', f'"{SCHEDULED["strategy"]}"')
+    (folder / "transition.ssv").write_text(transition.replace(old, strategy))
     weights = (folder / "weights.ssv").read_text()
     old = '<ssv:Parameter name="solver"><ssv:Integer value="0"/>'
     assert old in weights, "weights.ssv no longer sets the receding horizon"
-    (folder / "weights.ssv").write_text(weights.replace(old, old.replace('"0"', f'"{SCHEDULED["DriverPlayer.solver"]}"')))
+    solver = old.replace('"0"', f'"{SCHEDULED["DriverPlayer.solver"]}"')
+    (folder / "weights.ssv").write_text(weights.replace(old, solver))
     out = folder / "scheduled.ssp"
     subprocess.run([sys.executable, str(ROOT / "build" / "pack_ssp.py"), "--ssd", str(folder / "SystemStructure.ssd"),
                     "--out", str(out)], check=True, stdout=subprocess.DEVNULL)
