@@ -285,3 +285,47 @@ def test_the_steps_of_a_polynomial_are_scipys_without_the_last_evaluation(t0, y0
                                     first_step=first)
     assert len(ref.t) - 1 == steps and ref.nfev == 1 + 12 * steps
     assert abs(y[0] - ref.y[0, -1]) < 1e-15 and count[0] == ref.nfev - 1
+
+
+def _scipys_steps_to_its_first_rejection(fun, y0, t1, rtol, first):
+    """The ends of the steps scipy's DOP853 accepts from ``first``, up to and with the step
+    it accepts after its first rejection (seen in its count of evaluations: a rejected attempt
+    costs 11 more than the 12 of an accepted step), and whether it rejected one."""
+    solver = scipy.integrate.DOP853(fun, 0.0, [y0], t1, rtol=rtol, atol=1e-3 * rtol, first_step=first)
+    ends, nfev = [], solver.nfev
+    while solver.status == "running":
+        solver.step()
+        ends.append(solver.t)
+        if solver.nfev - nfev > 12:
+            return ends, True
+        nfev = solver.nfev
+    return ends, False
+
+
+def test_the_steps_accepted_and_rejected_are_scipys_up_to_the_first_rejection():
+    """The step control decides as scipy's does: from the same first step, every step scipy's
+    DOP853 accepts is accepted here and the first it rejects is rejected here too (its retry,
+    0.9 err^(-1/8) times shorter, then accepted by both), over the scalar problems at four
+    tolerances. After a rejection the two differ on purpose (scipy caps the next step's growth
+    at 1). Our accepted steps are read off the calls: a step's last stage and the next step's
+    first-same-as-last evaluation are two calls at the same time; a rejected step has none."""
+    rejections = 0
+    for fun, y0, t1, _ in SCALAR_PROBLEMS:
+        for rtol in (1e-5, 1e-7, 1e-9, 1e-11):
+            times = []
+
+            def logged(t, y, fun=fun):
+                times.append(t)
+                return fun(t, y)
+
+            d.dop853(logged, 0.0, t1, np.array([y0]), rtol=rtol, atol=1e-3 * rtol)
+            first = (times[1] - times[0]) / d.C[1]
+            ours = [b for a, b in zip(times[:-1], times[1:]) if a == b]
+            theirs, rejected = _scipys_steps_to_its_first_rejection(fun, y0, t1, rtol, first)
+            rejections += rejected
+            n = len(theirs) if rejected else len(theirs) - 1  # our last step ends at t1 with no call there
+            assert len(ours) >= n, (t1, rtol)
+            # (an error estimate is a small sum of stages of size 1: its rounding moves the next
+            # step by up to 1e-7 here; a decision taken otherwise moves a step's end by its size)
+            np.testing.assert_allclose(ours[:n], theirs[:n], rtol=1e-5, atol=0, err_msg=f"{t1} {rtol}")
+    assert rejections >= 12  # measured: 14 of the 16 reject a step (accepting up to err 1.1 is caught)
