@@ -161,6 +161,18 @@ def is_object(x) -> bool:
     return not isinstance(x, _PLAIN + (np.ndarray, np.generic, list, tuple, dict, ParameterError) + _FUNCTIONS)
 
 
+def _kind(x: Any) -> str:
+    """A plain value's kind as a state may change it: a text, a truth value or a number (an int
+    and a float alike); "" for None and anything else."""
+    if isinstance(x, str):
+        return "text"
+    if isinstance(x, (bool, np.bool_)):
+        return "truth"
+    if isinstance(x, (int, float, np.integer, np.floating)):
+        return "number"
+    return ""
+
+
 def apply(template: Any, node: Any, decoded: Decoded, where: str, objects: list) -> Any:
     """The value of ``node`` at ``where``, built onto ``template`` (this FMU's own value there).
 
@@ -171,6 +183,8 @@ def apply(template: Any, node: Any, decoded: Decoded, where: str, objects: list)
     if isinstance(node, _PLAIN):
         if is_object(template):
             raise StateError(f"{where}: a plain value where this FMU has a {type(template).__name__}")
+        if _kind(template) and _kind(node) and _kind(template) != _kind(node):  # None: either is fine
+            raise StateError(f"{where}: a {type(node).__name__} where this FMU has a {type(template).__name__}")
         return node
     if isinstance(node, list) or not isinstance(node, dict) or len(node) == 0:
         raise StateError(f"{where}: malformed value")

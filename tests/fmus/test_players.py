@@ -184,7 +184,8 @@ def test_the_scheduled_map_covers_the_experiment_and_a_state_brings_its_own():
     with the map of the run it was taken in (before, a state of a scheduled player that had built
     its map could not be read back where the map came from the process cache: "a function where
     this FMU has NoneType"). A forged span in the bytes builds no other map: the restored core
-    is the state's. Every instance's torque is the solve_ivp reference's."""
+    is the state's; a text where the state holds a number is refused. Every instance's torque
+    is the solve_ivp reference's."""
     from fmus.common import state_codec
     from fmus.common.fmi import Slave
 
@@ -201,14 +202,18 @@ def test_the_scheduled_map_covers_the_experiment_and_a_state_brings_its_own():
     assert other.core.schedule_map.covered == pytest.approx((5.0, 8.0), abs=1e-8)
     _, _, n = struct.unpack_from("<16sII", data)
     head, arrays = json.loads(data[24:24 + n]), data[24 + n:]
-    for start in (1.6, 1e308, "1.6", None, math.nan):  # the state's own, then forged ones
+    def forged(start):
         head["state"]["_span_start"] = start
         text = json.dumps(head).encode()
-        forged = struct.pack("<16sII", state_codec.MAGIC, state_codec.FORMAT, len(text)) + text + arrays
-        other._set_fmu_state(other._fmu_state_from_bytes(forged))
+        return struct.pack("<16sII", state_codec.MAGIC, state_codec.FORMAT, len(text)) + text + arrays
+
+    for start in (1.6, 1e308, None, math.nan):  # the state's own, then forged ones
+        other._set_fmu_state(other._fmu_state_from_bytes(forged(start)))
         assert not [m for m in other.log_queue if m.status.name == "error"], start
         assert other.core.schedule_map.covered == pytest.approx((1.6, 3.0), abs=1e-8), start
         assert other.compute(e, 0.0)[0] == pytest.approx(-float(K_D @ e), rel=1e-7), start
+    assert other._fmu_state_from_bytes(forged("1.6")) is None  # a text where the state has a number
+    assert "_span_start: a str where this FMU has a float" in other.log_queue[-1].msg
     assert first.compute(e, 0.0)[0] == pytest.approx(-float(K_D @ e), rel=1e-7)
 
 

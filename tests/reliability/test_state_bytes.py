@@ -140,6 +140,10 @@ def test_crafted_states_that_fit_the_grammar_are_checked_against_the_layout(vehi
     h = json.loads(json.dumps(head))
     h["state"]["core"] = 1.0  # a number where the FMU has its core
     crafted.append(h)
+    for forged in ("0.01", True):  # a text, a truth value where the FMU has a number (its step)
+        h = json.loads(json.dumps(head))
+        h["state"]["clock"]["fields"]["h"] = forged
+        crafted.append(h)
     before = vehicle.get("y", "delta", "beta")
     blobs = [_with_header(h, arrays) for h in crafted]
     # a parameter the FMU refuses (M = -5), written into the Reals' value buffer (array 0)
