@@ -426,7 +426,7 @@ def test_schedule_gain_map_of_a_ramp_before_inside_and_after():
             assert np.abs(K - gain(r)).max() <= 1e-7 * max(np.abs(gain(r)).max(), 1e-2 * size), t
 
 
-def test_schedule_gain_map_covers_the_runs_times_only():
+def test_schedule_gain_map_covers_the_runs_times_only(monkeypatch):
     """With the run's ``span``, the interpolant covers only the times the run can ask for: a
     run from 0 of a ramp from t_S = 1 (T = 1.5, so the gain moves from -0.5 on) that stops at
     4.5, before t_E = 6. Inside, the gains are those of the map over all times (both within
@@ -450,16 +450,22 @@ def test_schedule_gain_map_covers_the_runs_times_only():
         return all(np.abs(K - gain(r)).max() <= tol * max(np.abs(gain(r)).max(), 1e-2 * size)
                    for K, r, size in zip(K_pair, (r_A, r_D), (45.0, 59.0)))
 
-    for t in (0.0, 0.7, 1.0, 2.2, 3.1, 4.5):  # the run's times
+    exact, solved = run._exact, []
+    monkeypatch.setattr(run, "_exact", lambda ts: solved.extend(ts) or exact(ts))
+    # the run's times, its ends a rounding outside included (a host's clock), are interpolated
+    for t in (np.nextafter(0.0, -1.0), 0.0, 0.7, 1.0, 2.2, 3.1, 4.5, np.nextafter(4.5, 5.0)):
         assert within(run(t), t), t
         assert all(np.abs(a - b).max() <= 2e-8 * max(np.abs(b).max(), 0.45) for a, b in zip(run(t), full(t)))
+    assert solved == []
     for t in (-0.3, 5.2):  # not the run's: the exact solve at each call
         assert within(run(t), t), t
+    assert solved == [-0.3, 5.2]
     for t in (-2.0, 7.0):  # the constant ends
         assert all(np.array_equal(a, b) for a, b in zip(run(t), full(t)))
 
     late = ScheduleGainMap(game, ramp, (1.0, 6.0), span=(6.5, None))
-    assert late.covered is None and late.n_solves == 2 and late.pieces == []
+    assert late.covered is None and late.n_solves == 2 and late.pieces == [] and late.n_exact == 0
+    assert late.max_error == 0.0  # nothing interpolated
     assert all(np.array_equal(a, b) for a, b in zip(late(6.5), full(6.5)))
     assert within(late(3.0), 3.0)
 
