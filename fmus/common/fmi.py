@@ -138,6 +138,9 @@ class Slave(Fmi2Slave):
 
     #: the system's run (10 s at 10 ms) for a tool that runs one FMU alone
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
+    #: what a state may hold in the attributes that are None at times (the codec checks a plain
+    #: value against the instance's own, which None does not bound); subclasses add theirs
+    STATE_KINDS: dict = {"failed": (type(None), str)}
     author = "takeover-cosim"
     license = "MIT"
     version = "0.1.0"
@@ -540,6 +543,12 @@ class Slave(Fmi2Slave):
             delattr(twin, k)
         twin.__dict__.update(new)
         state = {k: v for k, v in twin.__dict__.items() if k not in _NOT_STATE}  # the twin's own
+        kinds = {k: v for cls in reversed(type(self).__mro__) for k, v in vars(cls).get("STATE_KINDS", {}).items()}
+        for name, allowed in kinds.items():
+            value = state.get(name)
+            if name in state and (not isinstance(value, allowed) or (type(value) is bool and bool not in allowed)):
+                raise state_codec.StateError(f"{name}: a {type(value).__name__} where this FMU holds "
+                                             f"{' or '.join(k.__name__ for k in allowed)}")
         state[_STATE_OWNER] = self._state_owner()
         return state
 

@@ -59,6 +59,9 @@ class PlayerSlave(Slave):
 
     ROLE = "A"
     OUTPUT = "T_A"
+    STATE_KINDS = {"_loop_h": (type(None), float, int), "_span_start": (type(None), float, int),
+                   "_span_stop": (type(None), float, int), "_cached": (type(None), tuple),
+                   "_cached_at": (float, int)}
     _inputs_at = SlotRange(INPUTS)
     WHO = "ADAS"
     T_S_DESCRIPTION = "solver = 2 only: start of the takeover window"

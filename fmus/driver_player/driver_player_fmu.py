@@ -12,6 +12,8 @@ from fmus.driver_player.human import FIELDS, SEED_MAX, HumanDriver, HumanParams
 class DriverPlayer(player_fmu.PlayerSlave):
     """The driver player of the takeover game (docs/model.md sections 4 and 9), human or ideal."""
 
+    STATE_KINDS = {"_point": (type(None), tuple)}
+
     description = ("Driver player of the two-player LQ takeover game: feedback Nash torque "
                    "T_D_nash = -K_D(alpha) (x - x_ref), re-solved for the current authority alpha, "
                    "and the torque T_D of a human driver applying it (reaction time, readiness, "

@@ -214,6 +214,16 @@ def test_the_scheduled_map_covers_the_experiment_and_a_state_brings_its_own():
         assert other.compute(e, 0.0)[0] == pytest.approx(-float(K_D @ e), rel=1e-7), start
     assert other._fmu_state_from_bytes(forged("1.6")) is None  # a text where the state has a number
     assert "_span_start: a str where this FMU has a float" in other.log_queue[-1].msg
+    fresh = _scheduled_facade(5.0, None)  # it has checked no step yet: None where the state has a number
+    head["state"]["_span_start"] = 1.6
+    for name, value in (("_loop_h", "0.01"), ("_cached", 1.0), ("_point", "x"), ("failed", 3.0)):
+        h = json.loads(json.dumps(head))
+        h["state"][name] = value
+        text = json.dumps(h).encode()
+        bad = struct.pack("<16sII", state_codec.MAGIC, state_codec.FORMAT, len(text)) + text + arrays
+        assert fresh._fmu_state_from_bytes(bad) is None, name
+        assert f"{name}: a {type(value).__name__} where this FMU holds" in fresh.log_queue[-1].msg, name
+    assert fresh._fmu_state_from_bytes(forged(1.6)) is not None  # the state's own still sets
     assert first.compute(e, 0.0)[0] == pytest.approx(-float(K_D @ e), rel=1e-7)
 
 
