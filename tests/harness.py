@@ -8,6 +8,8 @@ from __future__ import annotations
 import functools
 import importlib.util
 import shutil
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -28,9 +30,6 @@ def scheduled_ssp(folder: Path) -> Path:
     """The system with :data:`SCHEDULED`'s values, packed as ``folder/scheduled.ssp`` by
     build/pack_ssp.py: a copy of the system's own files, the strategy set in transition.ssv
     (the Arbiter's and both players') and the solver in weights.ssv (the players')."""
-    import subprocess
-    import sys
-
     system = ROOT / "takeover" / "systems" / "takeover"
     for f in system.iterdir():
         shutil.copy(f, folder / f.name)
@@ -48,6 +47,15 @@ def scheduled_ssp(folder: Path) -> Path:
     subprocess.run([sys.executable, str(ROOT / "build" / "pack_ssp.py"), "--ssd", str(folder / "SystemStructure.ssd"),
                     "--out", str(out)], check=True, stdout=subprocess.DEVNULL)
     return out
+
+
+def case_ssp(case: str, folder: Path) -> tuple[Path, dict]:
+    """``(.ssp, our master's overrides)`` of a foreign host's test case: ``"system"``, the
+    system as it is (build/out/takeover.ssp, packed anew), or ``"scheduled"`` (:func:`scheduled_ssp`)."""
+    if case == "scheduled":
+        return scheduled_ssp(folder), SCHEDULED
+    subprocess.run([sys.executable, str(ROOT / "build" / "pack_ssp.py")], check=True, stdout=subprocess.DEVNULL)
+    return ROOT / "build" / "out" / "takeover.ssp", {}
 
 
 @functools.lru_cache(maxsize=None)
@@ -101,8 +109,8 @@ class FmuUnderTest:
     def get(self, *names) -> list[float]:
         return self.slave.getReal([self.vr[n] for n in names])
 
-    def initialize(self, start_time: float = 0.0, **parameters) -> None:
-        self.slave.setupExperiment(startTime=start_time)
+    def initialize(self, start_time: float = 0.0, stop_time=None, **parameters) -> None:
+        self.slave.setupExperiment(startTime=start_time, stopTime=stop_time)
         self.slave.enterInitializationMode()
         self.set(**parameters)
         self.slave.exitInitializationMode()

@@ -312,6 +312,8 @@ def cache_put(cache: "collections.OrderedDict", key, value, size: int = _GAIN_MA
     cache[key] = value
     while len(cache) > size:
         cache.popitem(last=False)
+
+
 def source_digest(*names: str) -> bytes:
     """A digest of the source of these modules of this package (``"riccati"`` ...): part of a
     process cache's key, so that what another version of that code made is never reused."""
@@ -569,6 +571,7 @@ class ScheduleGainMap:
         self.alpha = vectorised_schedule(schedule)
         bps = sorted(set(float(b) for b in breakpoints))
         self.breakpoints = bps
+        self._after = float(self.alpha(np.array([bps[-1]]))[0])  # constant from the last breakpoint on
         T = game.T
         knots = sorted(set([b - T for b in bps] + bps))
         self.t_lo, self.t_hi = knots[0], knots[-1]
@@ -596,20 +599,18 @@ class ScheduleGainMap:
         full = full_authority(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max, game.R_A,
                               game.R_D, T, game.S_A_max, game.S_D_max)
         self._full = tuple(full)
-        exact = self._exact
 
         # the constant ends: every member of the horizon sees one constant alpha; without a frozen
         # map they are solved as two more members of the first round's batch
         a_before = float(self.alpha(np.array([bps[0] - 1.0]))[0])
-        a_after = float(self.alpha(np.array([bps[-1]]))[0])
         if frozen is not None:
-            self.K_before, self.K_after = np.hstack(frozen(a_before)), np.hstack(frozen(a_after))
+            self.K_before, self.K_after = np.hstack(frozen(a_before)), np.hstack(frozen(self._after))
         ends = [] if frozen is not None else [np.array([bps[0] - 1.0 - T, bps[-1]])]
 
         def solve_requests(requests):
             """All pieces of a round in one batch (and the ends, in the first)."""
             ts = [a + (b - a) * 0.5 * (u + 1.0) for _, a, b, u in requests]
-            values = exact(np.concatenate(ends + ts))
+            values = self._exact(np.concatenate(ends + ts))
             if ends:
                 (self.K_before, self.K_after), values = values[:2], values[2:]
                 ends.clear()
@@ -632,19 +633,17 @@ class ScheduleGainMap:
                                       last_checks=levels["m_max"] // 6, chase=CHASE)  # as many as the level below
         if self.key is not None:
             cache_put(_GAIN_MAPS, self.key, {"interp": None if self._interp is None else self._interp.data(),
-                                             "full": self._full,
-                                             "K_before": np.array(self.K_before),
-                                        "K_after": np.array(self.K_after)})
+                                             "full": self._full, "K_before": np.array(self.K_before),
+                                             "K_after": np.array(self.K_after)})
         self._set_counts()
 
     def _exact(self, ts) -> np.ndarray:
         """The exact scheduled solve ``ts -> gains`` the map is built and checked on."""
         game, T, bps = self.game, self.game.T, self.breakpoints
-        after = float(self.alpha(np.array([bps[-1]]))[0])  # constant from the last breakpoint on (class docstring)
         P_A, P_D = solve_scheduled_batch(game.A, game.B_A, game.B_D, game.Q_A_max, game.Q_D_max, game.R_A,
                                          game.R_D, ts, T, self.alpha, bps, game.S_A_max, game.S_D_max,
                                          rtol=self._rtol, floor=self._floor / 10,  # a tenth: the solves stay
-                                         full=FullAuthority(*self._full), after=after)  # well inside the measure
+                                         full=FullAuthority(*self._full), after=self._after)  # well inside the measure
         return np.hstack(((game.G_A @ P_A).reshape(len(ts), -1), (game.G_D @ P_D).reshape(len(ts), -1)))
 
     @property

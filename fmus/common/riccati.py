@@ -297,6 +297,7 @@ def full_authority(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T, S_A_max=None, S_D
     P_A, P_D = _integrate(A, F_A, F_D, np.array([[QA, zero], [zero, QD]]), None, np.array([SA, zero]),
                           np.array([zero, SD]), (0.0, float(T)), 1.0, 1.0, 1e-6, 1e-9 * max(
                               np.abs(QA).max(), np.abs(QD).max(), 1e-300))
+
     def rate(M):
         return 2.0 * float(np.abs(np.linalg.eigvals(M)).max())
 

@@ -21,7 +21,7 @@ import pytest
 
 if importlib.util.find_spec("ecospy") is None:  # (not imported here: it needs libtbb on the path)
     pytest.skip("ecospy is not installed (pip install ecospy tbb)", allow_module_level=True)
-from harness import SCHEDULED, scheduled_ssp  # noqa: E402
+from harness import SCHEDULED, case_ssp  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
@@ -46,11 +46,7 @@ def test_ecos_equals_our_jacobi(runner, tmp_path, case):
     built in Ecos's process for its experiment)."""
     if not (VENV_LIB / "libtbb.so.12").exists():
         pytest.skip("libtbb.so.12 is not in the venv's lib/ (pip install tbb)")
-    if case == "system":
-        ssp, overrides = ROOT / "build" / "out" / "takeover.ssp", {}
-        subprocess.run([sys.executable, str(ROOT / "build" / "pack_ssp.py")], check=True, stdout=subprocess.DEVNULL)
-    else:
-        ssp, overrides = scheduled_ssp(tmp_path), SCHEDULED
+    ssp, overrides = case_ssp(case, tmp_path)
     out = tmp_path / "ecos.npz"
     result = run_ecos(ssp, 1000, out)
     assert result.returncode == 0, result.stderr

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("libcosimpy")
-from harness import SCHEDULED, scheduled_ssp  # noqa: E402
+from harness import SCHEDULED, case_ssp  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -18,11 +18,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_libcosim_equals_our_jacobi(runner, tmp_path, case):
     """The system as it is, and with both players on the scheduled horizon (their verified maps
     built in libcosim's process for its experiment)."""
-    if case == "system":
-        ssp, overrides = ROOT / "build" / "out" / "takeover.ssp", {}
-        subprocess.run([sys.executable, str(ROOT / "build" / "pack_ssp.py")], check=True, stdout=subprocess.DEVNULL)
-    else:
-        ssp, overrides = scheduled_ssp(tmp_path), SCHEDULED
+    ssp, overrides = case_ssp(case, tmp_path)
     out = tmp_path / "libcosim.npz"
     subprocess.run([sys.executable, str(ROOT / "tests" / "libcosim_child.py"), str(ssp), "1000", str(out)],
                    check=True, timeout=300, capture_output=True)

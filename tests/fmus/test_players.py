@@ -144,12 +144,14 @@ def test_infinite_horizon_with_one_player_silent_equals_care(player):
             assert u == 0.0
 
 
-def test_scheduled_horizon_anticipates_the_transition(player_fmus):
+@pytest.mark.parametrize("stop", [None, 2.52])
+def test_scheduled_horizon_anticipates_the_transition(player_fmus, stop):
     """solver = 2, linear transition 3 s -> 8 s: at t = 2.5 s the horizon already sees the
-    driver's authority; the torque equals the reference with the schedule over the horizon."""
+    driver's authority; the torque equals the reference with the schedule over the horizon,
+    whether the experiment's stop time is open or 2.52 s (its map then covers 2.5-2.52 s)."""
     fmu = open_fmu(player_fmus["DriverPlayer"], "sched")
     try:
-        fmu.initialize(start_time=2.5, solver=2, strategy=1, t_S=3.0, t_E=8.0)
+        fmu.initialize(start_time=2.5, stop_time=stop, solver=2, strategy=1, t_S=3.0, t_E=8.0)
         assert not fmu.errors(), fmu.log
         fmu.set(alpha=0.0, **X)  # alpha input not used: the schedule is
 
@@ -202,28 +204,25 @@ def test_the_scheduled_map_covers_the_experiment_and_a_state_brings_its_own():
     assert other.core.schedule_map.covered == pytest.approx((5.0, 8.0), abs=1e-8)
     _, _, n = struct.unpack_from("<16sII", data)
     head, arrays = json.loads(data[24:24 + n]), data[24 + n:]
-    def forged(start):
-        head["state"]["_span_start"] = start
-        text = json.dumps(head).encode()
+
+    def forged(**values):  # the state's bytes with these attributes' values
+        h = json.loads(json.dumps(head))
+        h["state"].update(values)
+        text = json.dumps(h).encode()
         return struct.pack("<16sII", state_codec.MAGIC, state_codec.FORMAT, len(text)) + text + arrays
 
     for start in (1.6, 1e308, None, math.nan):  # the state's own, then forged ones
-        other._set_fmu_state(other._fmu_state_from_bytes(forged(start)))
+        other._set_fmu_state(other._fmu_state_from_bytes(forged(_span_start=start)))
         assert not [m for m in other.log_queue if m.status.name == "error"], start
         assert other.core.schedule_map.covered == pytest.approx((1.6, 3.0), abs=1e-8), start
         assert other.compute(e, 0.0)[0] == pytest.approx(-float(K_D @ e), rel=1e-7), start
-    assert other._fmu_state_from_bytes(forged("1.6")) is None  # a text where the state has a number
+    assert other._fmu_state_from_bytes(forged(_span_start="1.6")) is None  # a text where the state has a number
     assert "_span_start: a str where this FMU has a float" in other.log_queue[-1].msg
     fresh = _scheduled_facade(5.0, None)  # it has checked no step yet: None where the state has a number
-    head["state"]["_span_start"] = 1.6
     for name, value in (("_loop_h", "0.01"), ("_cached", 1.0), ("_point", "x"), ("failed", 3.0)):
-        h = json.loads(json.dumps(head))
-        h["state"][name] = value
-        text = json.dumps(h).encode()
-        bad = struct.pack("<16sII", state_codec.MAGIC, state_codec.FORMAT, len(text)) + text + arrays
-        assert fresh._fmu_state_from_bytes(bad) is None, name
+        assert fresh._fmu_state_from_bytes(forged(**{name: value})) is None, name
         assert f"{name}: a {type(value).__name__} where this FMU holds" in fresh.log_queue[-1].msg, name
-    assert fresh._fmu_state_from_bytes(forged(1.6)) is not None  # the state's own still sets
+    assert fresh._fmu_state_from_bytes(data) is not None  # the state's own still sets
     assert first.compute(e, 0.0)[0] == pytest.approx(-float(K_D @ e), rel=1e-7)
 
 
