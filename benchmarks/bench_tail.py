@@ -4,6 +4,7 @@
     .venv/bin/python benchmarks/bench_tail.py --draws 60        # fewer
     .venv/bin/python benchmarks/bench_tail.py --before 17d5663  # and the solver of a git revision,
                                                                 # side by side (the same games)
+    .venv/bin/python benchmarks/bench_tail.py --python          # and this tree without its kernel
 
 The games are the scheduled draws (solver 2) among the first ``--draws`` in-process draws of
 tests/reliability/test_properties.py: seeded, so the same games in every run, with the vehicle
@@ -11,11 +12,13 @@ data drawn too (x0.5-2, v 10-50 m/s), every weight 0 or up to 50, R 0.05-20, hor
 a transition known in advance. Each is built from scratch as the driver's player core (the
 process cache cleared) for a run of the FMUs' default experiment, 0 to 10 s (a revision whose
 core takes no run span builds its map over all times). Per game: the wall time, a modelled
-cost that does not depend on the machine's load (30 us per call of the right-hand side plus
-1.24 us per member it evaluates, both counted: the figures of numpy on this kind of machine),
+cost that does not depend on the machine's load (counted: 30 us per call of the right-hand side
+in Python plus 1.24 us per member it evaluates, the figures of numpy on this kind of machine,
+and 0.36 us per evaluation in the compiled kernel, fmus/common/kernel.py, measured on it),
 the map's exact solves, the rate of the equations' fastest mode, and whether the 10 ms step
 samples the game's loop unstably (the players warn). Prints the median and the largest of both
-costs, how many games cost over a second, and the slowest eight.
+costs, how many games cost over a second, and the slowest eight. ``--python``: this tree with the
+Python integration as well (``kernel.python_only``), side by side in the same run.
 """
 from __future__ import annotations
 
@@ -43,6 +46,7 @@ from test_properties import Draws, parameters  # noqa: E402  (the property test'
 STATES = ("beta", "psi_dot", "psi", "y", "delta", "delta_dot")
 VEHICLE = ("M", "Jz", "lf", "lr", "Cf", "Cr", "i_s", "Js", "Cs", "Ds", "v")
 PER_CALL, PER_MEMBER = 30e-6, 1.24e-6  # s: numpy's cost per call of the right-hand side and per member
+PER_KERNEL_EVAL = 0.36e-6  # s: the compiled kernel's per evaluation (zig cc -O2 for x86-64, glibc 2.17)
 RUN = {"span": (0.0, 10.0)} if "span" in inspect.signature(PlayerCore).parameters else {}  # the default run
 
 
@@ -60,7 +64,20 @@ def games(draws: int):
                                           lam=ov["lambda"])
 
 
-def measure(draws: int) -> list[dict]:
+def _kernel_evals() -> int:
+    """The compiled kernel's evaluations so far (0 for a revision without one)."""
+    try:
+        from fmus.common import kernel
+    except ImportError:
+        return 0
+    return kernel.COUNTS["evals"]
+
+
+def measure(draws: int, python: bool = False) -> list[dict]:
+    if python:
+        from fmus.common import kernel
+        with kernel.python_only():
+            return measure(draws)
     counts = [0, 0]
     integrate = riccati.dop853
 
@@ -76,14 +93,16 @@ def measure(draws: int) -> list[dict]:
     for i, params, transition in games(draws):
         gainmap._GAIN_MAPS.clear()
         counts[:] = [0, 0]
+        compiled = _kernel_evals()
         t0 = time.perf_counter()
         core = PlayerCore("D", params, transition=transition, **RUN)
         wall = time.perf_counter() - t0
+        compiled = _kernel_evals() - compiled
         g = core.game
         full = riccati.full_authority(g.A, g.B_A, g.B_D, g.Q_A_max, g.Q_D_max, g.R_A, g.R_D, g.T,
                                       g.S_A_max, g.S_D_max)
         loop = core.sampled_loop(0.01) if hasattr(core, "sampled_loop") else None
-        out.append(dict(draw=i, wall=wall, model=PER_CALL * counts[0] + PER_MEMBER * counts[1],
+        out.append(dict(draw=i, wall=wall, model=PER_CALL * counts[0] + PER_MEMBER * counts[1] + PER_KERNEL_EVAL * compiled,
                         solves=core.schedule_map.n_solves, rate=full.rate,
                         unstable=None if loop is None else not loop.stable))
     return out
@@ -105,6 +124,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--draws", type=int, default=225, help="the property test's in-process draws to look at")
     parser.add_argument("--before", metavar="REV", help="also measure the solver of this git revision")
+    parser.add_argument("--python", action="store_true", help="also measure this tree with the Python integration")
     parser.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--root", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -114,14 +134,21 @@ def main(argv=None) -> int:
         print(json.dumps(measure(args.draws)))
         return 0
     print(f"New scheduled games: the scheduled draws among test_properties' first {args.draws}, each built "
-          f"from scratch (modelled: {PER_CALL * 1e6:.0f} us a call + {PER_MEMBER * 1e6:.2f} us a member evaluation)")
+          f"from scratch (modelled: {PER_CALL * 1e6:.0f} us a call + {PER_MEMBER * 1e6:.2f} us a member evaluation "
+          f"in Python, {PER_KERNEL_EVAL * 1e6:.2f} us an evaluation in the kernel)")
+    from fmus.common import kernel
     old = before(args.before, args.draws) if args.before else None
+    python = measure(args.draws, python=True) if args.python else None
     new = measure(args.draws)
     if old is not None:
         print(summary(args.before, old))
+    if python is not None:
+        print(summary("this tree, Python", python))
     print(summary("this tree", new))
-    prior = {r["draw"]: r for r in old or []}
-    print("  the slowest eight (modelled), wall / modelled / solves" + (f" ({args.before} -> this tree)" if old else ""))
+    print(f"  this tree integrates with {kernel.status()}")
+    prior = {r["draw"]: r for r in old or python or []}
+    label = args.before if old else "Python" if python else None
+    print("  the slowest eight (modelled), wall / modelled / solves" + (f" ({label} -> this tree)" if label else ""))
     for r in sorted(new, key=lambda r: -r["model"])[:8]:
         flag = "  sampled-unstable at 10 ms" if r["unstable"] else ""
         was = prior.get(r["draw"])

@@ -16,7 +16,9 @@ Each FMU folder ``fmus/<name>/`` holds one facade script ``<name>_fmu.py`` with 
   ``fmus`` was imported first (the project's own, in our master), not the code it ships;
 * ``binaries/linux64/<Model>.so``: the native library (``build/native.py``), which starts
   Python when the host is not Python and calls the Python facade through the CPython C API
-  (glibc 2.17 or newer); ``resources/python.txt`` names the build's Python.
+  (glibc 2.17 or newer); ``resources/python.txt`` names the build's Python;
+* ``resources/<package>/common/riccati_kernel-<hash>.so``: the scheduled horizon's Riccati
+  integration compiled (``fmus/common/kernel.py`` loads it; glibc 2.17 and libm only).
 
 An FMU is rebuilt only when a hash of everything that goes into it changes; the hash
 sits beside the FMU as ``<Model>.fmu.sha256``. With all of them it compiles the master's
@@ -45,6 +47,7 @@ sys.path.insert(0, str(ROOT))
 import pythonfmu  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import native  # noqa: E402  (build/native.py: the front library)
+from fmus.common import kernel  # noqa: E402  (the Riccati kernel's name)
 from pythonfmu.fmi2slave import Fmi2Slave  # noqa: E402
 
 PYTHONFMU = Path(pythonfmu.__file__).parent
@@ -63,7 +66,7 @@ CAPABILITIES = {
 
 
 def _sources(folder: Path) -> list[Path]:
-    return sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix in {".py", ".csv", ".json", ".txt"}
+    return sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix in {".py", ".c", ".csv", ".json", ".txt"}
                   and "__pycache__" not in p.parts and not p.name.startswith("test_"))
 
 
@@ -153,6 +156,8 @@ def build_one(folder: Path, force: bool = False) -> tuple[Path, bool]:
         for arc, src in files.items():
             z.writestr(*bundled(arc, src, package, module))
         z.writestr("resources/slavemodule.txt", module)
+        # the compiled Riccati kernel beside the package's kernel.py, which loads it
+        z.write(native.compile_kernel(), f"resources/{package}/common/{kernel.library_name()}")
         for arc, src in native.fmu_files(model_id).items():
             z.writestr(arc, src) if isinstance(src, bytes) else z.write(src, arc)
     tmp.replace(target)

@@ -101,6 +101,16 @@ def compile_stepper(out_dir: Path | str = DEFAULT_OUT) -> Path:
     return _compile("stepper", stepper.SOURCE, stepper.digest(), out_dir, [])
 
 
+def compile_kernel(out_dir: Path | str = DEFAULT_OUT) -> Path:
+    """Compile the scheduled horizon's Riccati kernel (``fmus/common/riccati_kernel.c``, see
+    ``fmus/common/kernel.py``) under the name the kernel's loader looks for; every FMU ships it
+    beside its copy of ``fmus/common``."""
+    if str(HERE.parent) not in sys.path:
+        sys.path.insert(0, str(HERE.parent))
+    from fmus.common import kernel
+    return _compile("riccati_kernel", kernel.SOURCE, kernel.library_name()[len("riccati_kernel-"):-3], out_dir, ["-lm"])
+
+
 def libpython_path() -> str:
     """The shared libpython of the build interpreter ('' when it has none, e.g. static)."""
     libdir = sysconfig.get_config_var("LIBDIR") or ""

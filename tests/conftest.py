@@ -20,6 +20,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 CORES_ONLY = "TAKEOVER_TEST_CORES_ONLY"
 
 
+@pytest.fixture
+def python_integration():
+    """The scheduled horizon integrated in Python for the test, not by the compiled kernel
+    (``fmus.common.kernel.python_only``): where a test counts the Python integration's work."""
+    from fmus.common import kernel
+    with kernel.python_only():
+        yield
+
+
 @pytest.fixture(scope="session")
 def built_fmus() -> dict[str, Path]:
     """Every FMU of the project, built (or found up to date) once per session: name -> path."""

@@ -30,6 +30,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
+from . import kernel
 from .dop853 import IntegrationError, dop853
 from .errors import GameSolverError
 
@@ -403,6 +404,16 @@ def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha,
         rates[0, bounds[1] >= bps[-1]] = min(rate, full.alone[int(after)])
     with np.errstate(divide="ignore"):  # the step in warped time: each member's segment has its length
         h_max = STIFF_LIMIT / (rates * lengths)
+    if kernel.available():  # the same integration compiled (fmus/common/kernel.py)
+        table = kernel.schedule_table(alpha, float(ts.min()), float(ts.max() + T), bps)
+        if table is not None:
+            try:
+                P, _ = kernel.scheduled(A, np.stack((F_A * c_A, F_D * c_D)), Q[:, 0], segments, h_max,
+                                        np.broadcast_to(atol, (2 * N,)).reshape(2, N), rtol, ROW_FLOOR, table,
+                                        np.stack((_sym(P_A0), _sym(P_D0))))
+            except IntegrationError as e:
+                raise GameSolverError(f"the coupled Riccati integration {e}") from None
+            return P[0] * c_A, P[1] * c_D
     P_A, P_D = _integrate(A, F_A * c_A, F_D * c_D, Q, q_of, P_A0, P_D0, (0.0, float(m)), 1.0, 1.0,
                           rtol, atol, breaks=range(1, m), own_steps=True, h_max=h_max)
     return P_A * c_A, P_D * c_D

@@ -193,12 +193,13 @@ def test_piecewise_halves_a_piece_whose_largest_error_is_inside():
     assert np.abs(approx - f(x)).max() <= 1e-8
 
 
-def test_schedule_map_steps_the_drivers_stretch_alone_at_its_own_rate(monkeypatch):
+def test_schedule_map_steps_the_drivers_stretch_alone_at_its_own_rate(monkeypatch, python_integration):
     """The scheduled map tells its solves the schedule's value after the last breakpoint (1):
     there the ADAS is silent (its P exactly 0) and a weak driver's stretch is stepped at the
     driver's rate, not a strong ADAS's (R_A = 0.05 on the steering rate: the pair's rate about
     1000 1/s, the driver's alone 15; a 0.8 s horizon). Counted: fewer member evaluations than the
-    same map built without it (measured 828 k -> 621 k), the same gains to the maps' tolerance."""
+    same map built without it (measured 828 k -> 621 k), the same gains to the maps' tolerance.
+    Counted in the Python integration (the compiled one takes its steps: tests/fmus/test_kernel.py)."""
     from fmus.common import gainmap, riccati
 
     counts = []

@@ -480,7 +480,7 @@ def test_infinite_failure_names_each_candidates_reason():
     assert str(e.value).count("relative residual") == 3, str(e.value)
 
 
-def test_scheduled_batch_steps_a_players_stretch_alone_at_its_own_rate(monkeypatch):
+def test_scheduled_batch_steps_a_players_stretch_alone_at_its_own_rate(monkeypatch, python_integration):
     """A strong ADAS (R_A = 0.05, heavy on the steering rate: the pair's rate 1003 1/s) hands
     over to a weak driver (R_D = 10: its rate alone 15 1/s). After t_E = 8 only the driver acts:
     the ADAS's weights and terminal weight are 0 there, so its P is exactly 0 over each horizon's
@@ -491,7 +491,8 @@ def test_scheduled_batch_steps_a_players_stretch_alone_at_its_own_rate(monkeypat
     for the one after it), one inside the transition exactly as many, and P is within rtol (1e-10) of solve_ivp either
     way (measured at most 3.0e-12 and 4.7e-13). The mirror image (a strong driver handing back
     to a weak ADAS, ``after=0``) the same. The players' rates alone are twice the fastest mode
-    of each one's closed loop with its full-authority gain (solve_ivp's single-player P)."""
+    of each one's closed loop with its full-authority gain (solve_ivp's single-player P). Counted
+    in the Python integration; the compiled one takes the same steps (tests/fmus/test_kernel.py)."""
     from game_reference import ref_single
 
     counts = []

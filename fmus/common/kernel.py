@@ -1,0 +1,229 @@
+"""The scheduled horizon's Riccati solve compiled (``riccati_kernel.c``), and what it needs: the
+schedule as a verified table.
+
+:func:`fmus.common.riccati.solve_scheduled_batch` integrates its members here when the library
+is there: the same DOP853 steps as :func:`fmus.common.dop853.dop853` with ``members`` (each
+member's own step sizes, restarts at the breakpoints, the per-row error measure) and the same
+right-hand side, member after member in C, so no Python runs between two stages. The numbers
+agree with the Python integration to the integration's tolerance, not bit for bit (sums in
+another order, alpha from the table), which ``tests/fmus/test_kernel.py`` checks against it and
+against scipy.
+
+The library is compiled by ``build/native.py`` (``make fmus``) as
+``riccati_kernel-<hash of riccati_kernel.c>.so``: into ``build/out/native`` for the repository's
+own runs, and into each FMU next to this file (``resources/<package>/common``), so an FMU
+carries the one it was built with. A library of other sources is never loaded (the name holds
+the hash of the source beside this file). Without it, or with ``TAKEOVER_KERNEL=python``, the
+Python integration runs; :func:`status` says which.
+
+The schedule ``alpha(s)`` is a Python function; the kernel evaluates :func:`schedule_table`'s
+piecewise Chebyshev interpolant of it instead, built on the smooth stretches between the
+breakpoints and accepted only where it is within :data:`TABLE_TOL` of ``alpha`` at fresh points
+between its nodes (else the Python integration runs): ``alpha`` scales the weights, and a change
+of 1e-14 in it is far below the solves' tolerance (1e-9 to 1e-12, relative).
+"""
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import hashlib
+import os
+from ctypes import POINTER, c_double, c_int, c_long
+from pathlib import Path
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+__all__ = ["status", "available", "python_only", "schedule_table", "scheduled", "ScheduleTable", "TABLE_TOL",
+           "library_name", "SOURCE"]
+
+SOURCE = Path(__file__).with_name("riccati_kernel.c")
+#: the schedule table's largest error against alpha at its check points (alpha is in [0, 1])
+TABLE_TOL = 1e-14
+#: nodes per piece of the schedule table; the most pieces, and the narrowest (of its stretch)
+TABLE_NODES, TABLE_PIECES, TABLE_MIN_WIDTH = 32, 2048, 1e-9
+#: what the kernel's failure codes mean (the messages of fmus.common.dop853.IntegrationError)
+FAILURES = {1: "diverged (non-finite values): the solution escapes to infinity within the horizon?",
+            2: "failed: step size too small", 3: "needed more than {max_steps} steps",
+            4: "failed: out of memory"}
+
+
+def library_name() -> str:
+    """The file name of the library compiled from the present ``riccati_kernel.c``."""
+    return f"riccati_kernel-{hashlib.sha256(SOURCE.read_bytes()).hexdigest()[:16]}.so"
+
+
+def _candidates() -> list[Path]:
+    name = library_name()
+    here = Path(__file__).resolve().parent
+    # inside an FMU: beside this file; in the repository: build/out/native (build/native.py)
+    return [here / name, here.parents[1] / "build" / "out" / "native" / name]
+
+
+_state: dict = {}
+#: the kernel's calls and right-hand-side evaluations (all members) in this process (benchmarks)
+COUNTS = {"calls": 0, "evals": 0}
+
+
+def _load():
+    if "lib" in _state:
+        return _state["lib"]
+    lib, how = None, ""
+    if os.environ.get("TAKEOVER_KERNEL", "").lower() == "python":
+        how = "the Python integration (TAKEOVER_KERNEL=python)"
+    elif not SOURCE.is_file():
+        how = f"the Python integration ({SOURCE.name} is missing)"
+    else:
+        found = [p for p in _candidates() if p.is_file()]
+        if not found:
+            how = f"the Python integration (no {library_name()}: `make fmus` compiles it)"
+        else:
+            try:
+                lib = ctypes.CDLL(str(found[0]))
+                fn = lib.tk_scheduled
+                pd, pl, pi = POINTER(c_double), POINTER(c_long), POINTER(c_int)
+                fn.argtypes = [c_int, c_int, c_int, pd, pd, pd, pd, pd, pd, c_double, c_double, c_long,
+                               c_int, pd, pl, pd, pd, pl, pi]
+                fn.restype = c_int
+                how = f"compiled ({found[0]})"
+            except (OSError, AttributeError) as e:
+                lib, how = None, f"the Python integration ({found[0].name} does not load: {e})"
+    _state["lib"], _state["how"] = lib, how
+    return lib
+
+
+def status() -> str:
+    """How the scheduled horizon is integrated in this process: compiled (and from where), or
+    the Python integration and why."""
+    _load()
+    return _state["how"]
+
+
+def available() -> bool:
+    """Whether the compiled integration is loaded."""
+    return _load() is not None
+
+
+@contextlib.contextmanager
+def python_only():
+    """Within it, this process integrates in Python (as without the library): e.g. to compare
+    the two, or to time the Python integration."""
+    lib, how = _load(), _state["how"]
+    _state["lib"], _state["how"] = None, "the Python integration (kernel.python_only)"
+    try:
+        yield
+    finally:
+        _state["lib"], _state["how"] = lib, how
+
+
+class ScheduleTable:
+    """``alpha`` as the kernel reads it: pieces ``[knots[p], knots[p + 1]]`` with Chebyshev
+    coefficients ``coeffs[offsets[p]:offsets[p + 1]]`` (first kind, on the piece mapped to
+    [-1, 1])."""
+
+    def __init__(self, knots: np.ndarray, offsets: np.ndarray, coeffs: np.ndarray):
+        self.knots = np.ascontiguousarray(knots, dtype=float)
+        self.offsets = np.ascontiguousarray(offsets, dtype=np.dtype(c_long))
+        self.coeffs = np.ascontiguousarray(coeffs, dtype=float)
+
+    def __call__(self, s) -> np.ndarray:
+        """The table at times ``s`` (as the kernel evaluates it, before clamping to [0, 1])."""
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        p = np.clip(np.searchsorted(self.knots, s, side="right") - 1, 0, len(self.knots) - 2)
+        out = np.empty(s.shape)
+        for k in np.unique(p):
+            a, b = self.knots[k], self.knots[k + 1]
+            x = np.clip((2.0 * s[p == k] - a - b) / (b - a), -1.0, 1.0)
+            out[p == k] = np.polynomial.chebyshev.chebval(x, self.coeffs[self.offsets[k]:self.offsets[k + 1]])
+        return out
+
+
+def _nodes(m: int) -> np.ndarray:
+    return np.cos(np.pi * (np.arange(m) + 0.5) / m)
+
+
+def _fit(values: np.ndarray) -> np.ndarray:
+    m = len(values)
+    k = np.arange(m)[:, None]
+    c = (2.0 / m) * np.cos(k * np.pi * (np.arange(m) + 0.5) / m) @ values
+    c[0] *= 0.5
+    return c
+
+
+def schedule_table(alpha: Callable[[np.ndarray], np.ndarray], lo: float, hi: float,
+                   breakpoints: Sequence[float] = ()) -> Optional[ScheduleTable]:
+    """A piecewise Chebyshev interpolant of ``alpha`` on ``[lo, hi]``, pieces never across a
+    breakpoint, each within :data:`TABLE_TOL` of ``alpha`` at the points between its nodes and
+    at its ends; None where that takes more than :data:`TABLE_PIECES` pieces or pieces narrower
+    than :data:`TABLE_MIN_WIDTH` of their stretch (or ``alpha`` is not finite)."""
+    if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):
+        return None
+    knots = [lo, *sorted(b for b in set(breakpoints) if lo < b < hi), hi]
+    m = TABLE_NODES
+    u = _nodes(m)
+    # the check points: halfway (in angle) between neighbouring nodes, and both ends
+    check = np.concatenate(([1.0], np.cos(np.pi * np.arange(1, m) / m), [-1.0]))
+    T_check = np.cos(np.outer(np.arccos(check), np.arange(m)))
+    pieces = []
+    for a0, b0 in zip(knots[:-1], knots[1:]):
+        todo = [(a0, b0)]
+        while todo:
+            a, b = todo.pop()
+            mid, half = 0.5 * (a + b), 0.5 * (b - a)
+            # strictly inside the piece: a breakpoint's value on this side, not the next one's
+            inner = lambda x: np.clip(mid + half * x, np.nextafter(a, b), np.nextafter(b, a))
+            values = np.asarray(alpha(inner(u)), dtype=float)
+            exact = np.asarray(alpha(inner(check)), dtype=float)
+            if not (np.all(np.isfinite(values)) and np.all(np.isfinite(exact))):
+                return None
+            if np.all(values == values[0]) and np.all(exact == values[0]):
+                pieces.append((a, b, values[:1].copy()))  # constant: exactly (a player alone stays alone)
+                continue
+            c = _fit(values)
+            if np.abs(T_check @ c - exact).max() <= TABLE_TOL:
+                # the trailing coefficients that together move it by less than a tenth of the
+                # tolerance are left out (each costs the kernel a term at every evaluation)
+                tail = np.cumsum(np.abs(c[::-1]))[::-1]  # tail[k] = sum of |c_j|, j >= k
+                keep = max(1, int(np.count_nonzero(tail > 0.1 * TABLE_TOL)))
+                pieces.append((a, b, c[:keep]))
+            elif half <= 0.5 * TABLE_MIN_WIDTH * (b0 - a0) or len(pieces) + len(todo) >= TABLE_PIECES:
+                return None
+            else:
+                todo += [(mid, b), (a, mid)]  # left first
+        # pieces come out left to right within a stretch
+    pieces.sort(key=lambda p: p[0])
+    knots_out = np.array([p[0] for p in pieces] + [pieces[-1][1]])
+    offsets = np.concatenate(([0], np.cumsum([len(p[2]) for p in pieces])))
+    return ScheduleTable(knots_out, offsets, np.concatenate([p[2] for p in pieces]))
+
+
+def scheduled(A: np.ndarray, F: np.ndarray, Q: np.ndarray, segments: np.ndarray, h_max: np.ndarray,
+              atol: np.ndarray, rtol: float, row_floor: float, table: ScheduleTable, P: np.ndarray,
+              max_steps: int = 100_000) -> tuple[np.ndarray, np.ndarray]:
+    """The members' solutions ``(2, M, n, n)`` from their terminal values ``P`` (same shape), and
+    each member's number of right-hand-side evaluations (M,). ``A`` (n, n); ``F``, ``Q``:
+    both players' (2, n, n); ``segments``: (4, m, M) each segment's end, length and the range of
+    times strictly inside it; ``h_max`` (m, M) the largest step in warped time; ``atol`` (2, M).
+    Raises :class:`fmus.common.dop853.IntegrationError` as the Python integration does."""
+    from .dop853 import IntegrationError
+
+    lib = _load()
+    if lib is None:
+        raise RuntimeError(f"the compiled Riccati kernel is not loaded: {status()}")
+    n = A.shape[0]
+    M = P.shape[1]
+    m = segments.shape[1]
+    arrays = [np.ascontiguousarray(x, dtype=float) for x in (A, F, Q, segments, h_max, atol)]
+    if [x.shape for x in arrays] != [(n, n), (2, n, n), (2, n, n), (4, m, M), (m, M), (2, M)] or P.shape != (2, M, n, n):
+        raise ValueError("the kernel's arrays do not have the shapes of one problem")
+    out = np.array(P, dtype=float, order="C")
+    evals, failed = np.zeros(M, dtype=np.dtype(c_long)), c_int(-1)
+    pd = lambda x: x.ctypes.data_as(POINTER(c_double))
+    code = lib.tk_scheduled(n, M, m, *(pd(x) for x in arrays), float(rtol), float(row_floor), int(max_steps),
+                            len(table.knots) - 1, pd(table.knots), table.offsets.ctypes.data_as(POINTER(c_long)),
+                            pd(table.coeffs), pd(out), evals.ctypes.data_as(POINTER(c_long)), ctypes.byref(failed))
+    COUNTS["calls"] += 1
+    COUNTS["evals"] += int(evals.sum())
+    if code:
+        raise IntegrationError(FAILURES.get(code, f"failed (code {code})").format(max_steps=max_steps))
+    return out, evals.astype(int)

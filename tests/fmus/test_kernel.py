@@ -1,0 +1,249 @@
+"""The scheduled horizon's compiled Riccati integration (fmus/common/kernel.py,
+riccati_kernel.c): against the Python integration it replaces (the same steps, the same P to
+the tolerance), against solve_ivp of the equations written out again (game_reference), its
+schedule table against the transitions' formulas, its failures, and the copy each FMU ships."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+
+from fmus.common import kernel, riccati as ric
+from fmus.common.errors import GameSolverError
+from fmus.common.riccati import solve_scheduled_batch
+from fmus.common.transition import STRATEGIES, TransitionParams, alpha_array, is_schedulable
+from game_reference import A, B, Bc, Q_A_MAX, Q_D_MAX, ref_coupled, rel
+
+pytestmark = pytest.mark.skipif(not kernel.available(), reason="the compiled kernel is not built")
+
+
+def test_the_repository_runs_the_compiled_kernel():
+    """`make fmus` compiles it beside the FMUs, so the repository's own runs use it (else every
+    test below is skipped, which the CI would show): a failing test, not a silent slow path."""
+    assert kernel.available(), kernel.status()
+    assert "compiled" in kernel.status() and kernel.library_name() in kernel.status()
+
+
+def _sigmoid(s):
+    return 1.0 / (1.0 + np.exp(-4.0 * (np.asarray(s, float) - 2.0)))
+
+
+def _random_game(seed):
+    rng = np.random.default_rng(seed)
+    q_a = rng.uniform(0, 10, 6) * (rng.random(6) < 0.7)
+    q_d = rng.uniform(0, 30, 6) * (rng.random(6) < 0.7)
+    q_a[3], q_d[3] = max(q_a[3], 1.0), max(q_d[3], 1.0)  # both weigh y: the horizon is well posed
+    return np.diag(q_a), np.diag(q_d), float(rng.uniform(0.05, 5)), float(rng.uniform(0.05, 20)), \
+        float(rng.uniform(0.3, 3.0))
+
+
+def _both(*args, **kwargs):
+    """``solve_scheduled_batch`` compiled and in Python, with each one's evaluations per member."""
+    out = []
+    for compiled in (True, False):
+        counted = {}
+        if compiled:
+            integrate = kernel.scheduled
+
+            def spy(*a, **k):
+                P, evals = integrate(*a, **k)
+                counted["evals"] = evals
+                return P, evals
+            kernel.scheduled = spy
+            try:
+                out.append((solve_scheduled_batch(*args, **kwargs), counted["evals"]))
+            finally:
+                kernel.scheduled = integrate
+        else:
+            integrate = ric.dop853
+
+            def counting(fun, *a, **k):
+                counted["evals"] = np.zeros(k.get("members") or 1, int)
+
+                def f(t, y, idx=None, seg=None):
+                    if idx is None:
+                        return fun(t, y)
+                    np.add.at(counted["evals"], idx, 1)
+                    return fun(t, y, idx, seg)
+                return integrate(f, *a, **k)
+            ric.dop853 = counting
+            try:
+                with kernel.python_only():
+                    out.append((solve_scheduled_batch(*args, **kwargs), counted["evals"]))
+            finally:
+                ric.dop853 = integrate
+    return out
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_compiled_and_python_integrations_take_the_same_steps(seed):
+    """Random weights, R and horizons of the vehicle game, a sigmoid transition from 1 to 3 s
+    with horizon starts before, across and after it (members with both breakpoints, one, none),
+    at rtol 1e-10 and with the scheduled map's floored measure (floor 1e-2): each member's P
+    within a tenth of rtol of the Python integration's (relative to its largest entry; measured
+    at most 1.7e-12), and within 1 % as many evaluations of the right-hand side wherever the
+    member's horizon holds every breakpoint (measured: the same number but for one member, 12
+    fewer of 2470: one step), fewer elsewhere (the kernel skips the zero-length padding
+    segments that the Python integration steps through: 48 evaluations)."""
+    Q_A, Q_D, R_A, R_D, T_h = _random_game(seed)
+    ts = np.array([0.0, 0.7, 1.0 - 0.5 * T_h, 1.5, 2.9, 3.5])
+    (P_c, ev_c), (P_p, ev_p) = _both(A, B, B, Q_A, Q_D, R_A, R_D, ts, T_h, _sigmoid, (1.0, 3.0), rtol=1e-10,
+                                     floor=1e-2)
+    for Pc, Pp in zip(P_c, P_p):
+        for k in range(len(ts)):
+            assert np.abs(Pc[k] - Pp[k]).max() <= 1e-11 * max(np.abs(Pp[k]).max(), 1e-300), (seed, k)
+    full = np.array([sum(1 for b in (1.0, 3.0) if t < b < t + T_h) == 2 for t in ts])
+    assert np.all(ev_c <= ev_p), (ev_c, ev_p)
+    assert np.all(np.abs(ev_c[full] - ev_p[full]) <= 0.01 * ev_p[full]), (ev_c, ev_p)
+
+
+@pytest.mark.parametrize("n", [2, 3, 5])
+def test_other_state_sizes_against_solve_ivp(n):
+    """The kernel's loops for any n (the vehicle's 6 has loops of its own): random stable
+    systems with n states, a linear ramp from 0.2 to 0.9 s, horizons of 1 s, against solve_ivp of
+    the coupled equations written out here (rtol 1e-12): within the solve's rtol, 1e-11
+    (measured at most 3.8e-13)."""
+    from scipy.integrate import solve_ivp
+
+    rng = np.random.default_rng(n)
+    A_n = rng.standard_normal((n, n)) - 2.0 * np.eye(n)
+    B_n = rng.standard_normal(n)
+    Q_A, Q_D = np.diag(rng.uniform(0.5, 5, n)), np.diag(rng.uniform(0.5, 5, n))
+    S_A, S_D = np.diag(rng.uniform(0, 1, n)), np.diag(rng.uniform(0, 1, n))
+    R_A, R_D = 0.5, 2.0
+
+    def ramp(s):
+        return np.clip((np.asarray(s, float) - 0.2) / 0.7, 0.0, 1.0)
+
+    ts = np.array([0.0, 0.5])
+    P_A, P_D = solve_scheduled_batch(A_n, B_n, B_n, Q_A, Q_D, R_A, R_D, ts, 1.0, ramp, (0.2, 0.9), S_A, S_D, rtol=1e-11)
+    F_A, F_D = np.outer(B_n, B_n) / R_A, np.outer(B_n, B_n) / R_D
+
+    def f(s, y):
+        PA, PD = y[: n * n].reshape(n, n), y[n * n:].reshape(n, n)
+        a = float(ramp(s))
+        dA = A_n.T @ PA + PA @ A_n - PA @ F_A @ PA - PA @ F_D @ PD - PD @ F_D @ PA + (1 - a) * Q_A
+        dD = A_n.T @ PD + PD @ A_n - PD @ F_D @ PD - PD @ F_A @ PA - PA @ F_A @ PD + a * Q_D
+        return -np.concatenate((dA.ravel(), dD.ravel()))
+
+    for k, t in enumerate(ts):
+        a_end = float(ramp(t + 1.0))
+        y = np.concatenate((((1 - a_end) * S_A).ravel(), (a_end * S_D).ravel()))
+        for lo, hi in [(t + 1.0, 0.9), (0.9, max(t, 0.2)), (0.2, t)]:
+            if hi < lo:
+                y = solve_ivp(f, (lo, hi), y, method="DOP853", rtol=1e-12, atol=1e-14).y[:, -1]
+        assert rel(P_A[k], y[: n * n].reshape(n, n)) < 1e-11 and rel(P_D[k], y[n * n:].reshape(n, n)) < 1e-11, (n, t)
+
+
+def test_vehicle_game_against_solve_ivp():
+    """The paper's vehicle game with the default driver, a 1.5 s horizon over a sigmoid
+    transition (breakpoints 1 and 3 s), terminal weights for both: each member against
+    game_reference's solve_ivp of the written-out equations, within the solve's rtol, 1e-11
+    (measured at most 1.7e-13)."""
+    S_A, S_D = np.diag([0, 0, 0, 2.0, 0, 0]), np.diag([0, 0, 3.0, 1.0, 0, 0])
+    ts = np.array([0.0, 1.2, 2.5])
+    P_A, P_D = solve_scheduled_batch(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 1.0, ts, 1.5, _sigmoid, (1.0, 3.0),
+                                     S_A, S_D, rtol=1e-11)
+    for k, t in enumerate(ts):
+        a_end = float(_sigmoid(t + 1.5)) if t + 1.5 < 3.0 else float(_sigmoid(np.nextafter(t + 1.5, 0)))
+        ref = ref_coupled(Q_A_MAX, Q_D_MAX, T=1.5, t0=t, breaks=(1.0, 3.0), alpha_of=lambda s: float(_sigmoid(s)),
+                          S_A=(1 - a_end) * S_A, S_D=a_end * S_D)
+        assert rel(P_A[k], ref[0]) < 1e-11 and rel(P_D[k], ref[1]) < 1e-11, t
+
+
+@pytest.mark.parametrize("strategy", [s for s in STRATEGIES if is_schedulable(s)])
+def test_schedule_table_is_the_transition_to_1e_14(strategy):
+    """Each schedulable transition (steep and gentle, short and long): the table within
+    TABLE_TOL (1e-14) of ``alpha_array`` on 20 001 points, the breakpoints among its knots, and
+    exactly 0 and 1 where alpha is (a player alone stays exactly alone: its P is exactly 0)."""
+    for k, (t_S, t_E) in ((0.5, (1.0, 1.3)), (30.0, (0.0, 4.0)), (3.0, (2.0, 7.5))):
+        tr = TransitionParams(strategy=strategy, t_S=t_S, t_E=t_E, k=k, lam=3.0)
+        alpha = lambda s: alpha_array(tr, s)
+        bps = (t_S, t_E)
+        table = kernel.schedule_table(alpha, t_S - 2.0, t_E + 2.0, bps)
+        assert table is not None
+        assert t_S in table.knots and t_E in table.knots
+        s = np.linspace(t_S - 2.0, t_E + 2.0, 20_001)
+        s = s[(s != t_S) & (s != t_E)]  # at a knot the table holds the right-hand piece's value
+        assert np.abs(table(s) - alpha(s)).max() <= kernel.TABLE_TOL, (strategy, k)
+        exact = (alpha(s) == 0.0) | (alpha(s) == 1.0)
+        flat = [(a, b) for a, b in zip(table.knots[:-1], table.knots[1:])
+                if np.all(np.isin(alpha(np.linspace(a, b, 101)[1:-1]), (0.0, 1.0)))]
+        for a, b in flat:
+            inside = (s > a) & (s < b) & exact
+            assert np.array_equal(table(s[inside]), alpha(s[inside])), (strategy, a, b)
+
+
+def test_schedule_table_refuses_what_it_cannot_hold():
+    """alpha not finite, an empty range, or a schedule with a kink it was not told of that
+    needs more than TABLE_PIECES pieces: None (the Python integration then runs, see the next test)."""
+    assert kernel.schedule_table(lambda s: np.full(np.shape(s), np.nan), 0.0, 1.0) is None
+    assert kernel.schedule_table(_sigmoid, 1.0, 1.0) is None
+    noisy = lambda s: np.abs(np.sin(1e4 * np.asarray(s, float)))  # 3000 kinks in [0, 1]
+    assert kernel.schedule_table(noisy, 0.0, 1.0) is None
+
+
+def test_an_untabled_schedule_is_integrated_in_python(monkeypatch):
+    """Where the table cannot be built, solve_scheduled_batch integrates in Python: the same
+    result as the kernel on a schedule it can hold."""
+    ts = np.array([0.2, 1.6])
+    args = (A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 1.0, ts, 1.5, _sigmoid, (1.0, 3.0))
+    compiled = solve_scheduled_batch(*args, rtol=1e-11)
+    monkeypatch.setattr(kernel, "schedule_table", lambda *a, **k: None)
+    monkeypatch.setattr(kernel, "scheduled", lambda *a, **k: pytest.fail("the kernel ran without a table"))
+    python = solve_scheduled_batch(*args, rtol=1e-11)
+    for c, p in zip(compiled, python):
+        assert rel(c, p) < 1e-11
+
+
+def test_a_diverging_horizon_fails_as_in_python():
+    """A horizon whose solution escapes to infinity (negative weights, a finite escape time
+    inside it): the same GameSolverError, naming the cause, compiled and in Python."""
+    Q = -50.0 * np.eye(6)
+    args = (A, B, B, Q, Q, 0.01, 0.01, np.array([0.0]), 3.0, _sigmoid, (1.0, 3.0))
+    with pytest.raises(GameSolverError) as compiled:
+        solve_scheduled_batch(*args, rtol=1e-9, full=ric.full_authority(A, B, B, np.eye(6), np.eye(6), 0.01, 0.01, 3.0))
+    with kernel.python_only(), np.errstate(all="ignore"), pytest.raises(GameSolverError) as python:
+        solve_scheduled_batch(*args, rtol=1e-9, full=ric.full_authority(A, B, B, np.eye(6), np.eye(6), 0.01, 0.01, 3.0))
+    assert str(compiled.value) == str(python.value)
+    assert "the coupled Riccati integration" in str(compiled.value)
+
+
+def test_arrays_of_another_shape_are_refused():
+    table = kernel.schedule_table(_sigmoid, 0.0, 4.0, (1.0, 3.0))
+    P = np.zeros((2, 3, 6, 6))
+    with pytest.raises(ValueError, match="shapes"):
+        kernel.scheduled(A, np.zeros((2, 6, 6)), np.zeros((2, 6, 6)), np.zeros((4, 2, 3)), np.ones((2, 2)),
+                         np.zeros((2, 3)), 1e-9, 1e-6, table, P)
+
+
+def test_python_only_and_the_switch_by_environment(tmp_path):
+    """``python_only`` switches this process to the Python integration and back;
+    ``TAKEOVER_KERNEL=python`` does it for a whole process (a child here), and says so."""
+    with kernel.python_only():
+        assert not kernel.available() and "python_only" in kernel.status()
+    assert kernel.available()
+    code = "from fmus.common import kernel; print(kernel.available(), kernel.status())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**__import__("os").environ, "TAKEOVER_KERNEL": "python"}).stdout
+    assert out.startswith("False") and "TAKEOVER_KERNEL=python" in out
+
+
+def test_each_fmu_ships_the_kernel_of_its_sources(built_fmus, tmp_path):
+    """A player FMU holds ``riccati_kernel-<hash>.so`` beside its copy of kernel.py (the hash
+    of the riccati_kernel.c it ships); extracted elsewhere, its own package loads that library,
+    not the repository's (in a child process: this one may hold the package already, from the
+    FMUs the other tests ran)."""
+    with zipfile.ZipFile(built_fmus["DriverPlayer"]) as z:
+        names = z.namelist()
+        z.extractall(tmp_path)
+    package = next(n.split("/")[1] for n in names if n.endswith("/common/kernel.py"))
+    assert f"resources/{package}/common/{kernel.library_name()}" in names
+    code = (f"import sys; sys.path.insert(0, {str(tmp_path / 'resources')!r}); "
+            f"from {package}.common import kernel; print(kernel.available()); print(kernel.status())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path).stdout
+    loaded, how = out.splitlines()
+    assert loaded == "True" and str(tmp_path / "resources" / package / "common" / kernel.library_name()) in how, out
