@@ -108,7 +108,8 @@ def compile_kernel(out_dir: Path | str = DEFAULT_OUT) -> Path:
     if str(HERE.parent) not in sys.path:
         sys.path.insert(0, str(HERE.parent))
     from fmus.common import kernel
-    return _compile("riccati_kernel", kernel.SOURCE, kernel.library_name()[len("riccati_kernel-"):-3], out_dir, ["-lm"])
+    return _compile("riccati_kernel", kernel.SOURCE, kernel.library_name()[len("riccati_kernel-"):-3], out_dir,
+                    ["-lm", "-lpthread"])
 
 
 def libpython_path() -> str:

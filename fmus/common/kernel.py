@@ -34,7 +34,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-__all__ = ["status", "available", "python_only", "schedule_table", "scheduled", "ScheduleTable", "TABLE_TOL",
+__all__ = ["status", "available", "python_only", "threads", "schedule_table", "scheduled", "ScheduleTable", "TABLE_TOL",
            "library_name", "SOURCE"]
 
 SOURCE = Path(__file__).with_name("riccati_kernel.c")
@@ -42,6 +42,8 @@ SOURCE = Path(__file__).with_name("riccati_kernel.c")
 TABLE_TOL = 1e-14
 #: nodes per piece of the schedule table; the most pieces, and the narrowest (of its stretch)
 TABLE_NODES, TABLE_PIECES, TABLE_MIN_WIDTH = 32, 2048, 1e-9
+#: the most threads (riccati_kernel.c's TK_MAX_THREADS), and the most by default
+MAX_THREADS, DEFAULT_THREADS = 64, 8
 #: what the kernel's failure codes mean (the messages of fmus.common.dop853.IntegrationError)
 FAILURES = {1: "diverged (non-finite values): the solution escapes to infinity within the horizon?",
             2: "failed: step size too small", 3: "needed more than {max_steps} steps",
@@ -83,13 +85,39 @@ def _load():
                 fn = lib.tk_scheduled
                 pd, pl, pi = POINTER(c_double), POINTER(c_long), POINTER(c_int)
                 fn.argtypes = [c_int, c_int, c_int, pd, pd, pd, pd, pd, pd, c_double, c_double, c_long,
-                               c_int, pd, pl, pd, pd, pl, pi]
+                               c_int, pd, pl, pd, pd, pl, pi, c_int, c_int]
                 fn.restype = c_int
-                how = f"compiled ({found[0]})"
+                lib.tk_has_avx2.restype = c_int
+                build = "with AVX2 and FMA" if lib.tk_has_avx2() else "for any x86-64 (no AVX2 and FMA here)"
+                how = f"compiled ({found[0]}), {build}"
             except (OSError, AttributeError) as e:
                 lib, how = None, f"the Python integration ({found[0].name} does not load: {e})"
     _state["lib"], _state["how"] = lib, how
     return lib
+
+
+def threads() -> int:
+    """The threads the kernel integrates a batch's members on: ``TAKEOVER_KERNEL_THREADS`` (1 to
+    :data:`MAX_THREADS`), else the processors this process may run on, at most
+    :data:`DEFAULT_THREADS` (a process of a study that runs one per processor: set it to 1)."""
+    value = os.environ.get("TAKEOVER_KERNEL_THREADS", "").strip()
+    if not value:
+        try:
+            cpus = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            cpus = os.cpu_count() or 1
+        return max(1, min(cpus, DEFAULT_THREADS))
+    if not value.isdigit() or not 1 <= int(value) <= MAX_THREADS:
+        raise ValueError(f"TAKEOVER_KERNEL_THREADS = {value!r}: must be a whole number from 1 to {MAX_THREADS}")
+    return int(value)
+
+
+def avx2_wanted() -> bool:
+    """Whether the kernel may take its AVX2/FMA build (not with ``TAKEOVER_KERNEL_AVX2=0``)."""
+    value = os.environ.get("TAKEOVER_KERNEL_AVX2", "").strip()
+    if value not in ("", "0", "1"):
+        raise ValueError(f"TAKEOVER_KERNEL_AVX2 = {value!r}: must be 0 or 1")
+    return value != "0"
 
 
 def status() -> str:
@@ -199,12 +227,15 @@ def schedule_table(alpha: Callable[[np.ndarray], np.ndarray], lo: float, hi: flo
 
 def scheduled(A: np.ndarray, F: np.ndarray, Q: np.ndarray, segments: np.ndarray, h_max: np.ndarray,
               atol: np.ndarray, rtol: float, row_floor: float, table: ScheduleTable, P: np.ndarray,
-              max_steps: int = 100_000) -> tuple[np.ndarray, np.ndarray]:
+              max_steps: int = 100_000, avx2: Optional[bool] = None) -> tuple[np.ndarray, np.ndarray]:
     """The members' solutions ``(2, M, n, n)`` from their terminal values ``P`` (same shape), and
     each member's number of right-hand-side evaluations (M,). ``A`` (n, n); ``F``, ``Q``:
     both players' (2, n, n); ``segments``: (4, m, M) each segment's end, length and the range of
     times strictly inside it; ``h_max`` (m, M) the largest step in warped time; ``atol`` (2, M).
-    Raises :class:`fmus.common.dop853.IntegrationError` as the Python integration does."""
+    ``avx2``: the build for AVX2 and FMA where the processor has them (None: unless
+    ``TAKEOVER_KERNEL_AVX2=0``), else the one for any x86-64; their sums round differently (the
+    same numbers to the last few bits). Raises :class:`fmus.common.dop853.IntegrationError` as the
+    Python integration does."""
     from .dop853 import IntegrationError
 
     lib = _load()
@@ -221,7 +252,8 @@ def scheduled(A: np.ndarray, F: np.ndarray, Q: np.ndarray, segments: np.ndarray,
     pd = lambda x: x.ctypes.data_as(POINTER(c_double))
     code = lib.tk_scheduled(n, M, m, *(pd(x) for x in arrays), float(rtol), float(row_floor), int(max_steps),
                             len(table.knots) - 1, pd(table.knots), table.offsets.ctypes.data_as(POINTER(c_long)),
-                            pd(table.coeffs), pd(out), evals.ctypes.data_as(POINTER(c_long)), ctypes.byref(failed))
+                            pd(table.coeffs), pd(out), evals.ctypes.data_as(POINTER(c_long)), ctypes.byref(failed),
+                            threads(), int(avx2_wanted() if avx2 is None else avx2))
     COUNTS["calls"] += 1
     COUNTS["evals"] += int(evals.sum())
     if code:

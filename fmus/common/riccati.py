@@ -295,9 +295,22 @@ def full_authority(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T, S_A_max=None, S_D
     QA, QD = _mat_Q(Q_A_max, n, "Q_A_max"), _mat_Q(Q_D_max, n, "Q_D_max")
     SA, SD = _mat_Q(S_A_max, n, "S_A_max"), _mat_Q(S_D_max, n, "S_D_max")
     zero = np.zeros((n, n))
-    P_A, P_D = _integrate(A, F_A, F_D, np.array([[QA, zero], [zero, QD]]), None, np.array([SA, zero]),
-                          np.array([zero, SD]), (0.0, float(T)), 1.0, 1.0, 1e-6, 1e-9 * max(
-                              np.abs(QA).max(), np.abs(QD).max(), 1e-300))
+    atol = 1e-9 * max(np.abs(QA).max(), np.abs(QD).max(), 1e-300)
+    if kernel.available():  # compiled: member 0 the ADAS alone (alpha 0), member 1 the driver (alpha 1)
+        T = float(T)
+        ends = np.array([T, 3.0 * T])  # their horizons [0, T] and [2 T, 3 T] of one constant-wise schedule
+        segments = np.stack((ends, [T, T], ends - T + 8 * np.spacing(3 * T), ends - 8 * np.spacing(3 * T)))[:, None]
+        table = kernel.ScheduleTable([0.0, T, 3.0 * T], [0, 1, 2], [0.0, 1.0])
+        try:
+            P, _ = kernel.scheduled(A, np.stack((F_A, F_D)), np.stack((QA, QD)), segments, np.full((1, 2), np.inf),
+                                    np.full((2, 2), atol), 1e-6, ROW_FLOOR, table,
+                                    np.stack((np.stack((SA, zero)), np.stack((zero, SD)))))
+        except IntegrationError as e:
+            raise GameSolverError(f"the coupled Riccati integration {e}") from None
+        P_A, P_D = P[0], P[1]
+    else:  # in one batch of both
+        P_A, P_D = _integrate(A, F_A, F_D, np.array([[QA, zero], [zero, QD]]), None, np.array([SA, zero]),
+                              np.array([zero, SD]), (0.0, float(T)), 1.0, 1.0, 1e-6, atol)
 
     def rate(M):
         return 2.0 * float(np.abs(np.linalg.eigvals(M)).max())

@@ -11,12 +11,18 @@
  * alpha clamped to [0, 1]. alpha(s) is a piecewise Chebyshev table the caller built and verified
  * from the schedule (kernel.py, schedule_table).
  */
+#include <cpuid.h>
 #include <math.h>
+#include <pthread.h>
 #include <stdlib.h>
 #include <string.h>
 
 #define EXPORT __attribute__((visibility("default")))
+/* every step of the integration is inlined into the two builds of a member's integration below
+ * (member_base, member_avx2): one for any x86-64, one for processors with AVX2 and FMA */
+#define INLINE static inline __attribute__((always_inline))
 #define STAGES 12
+#define TK_MAX_THREADS 64
 
 static const double C_[STAGES] = {
     0.0, 0.05260015195876773, 0.0789002279381516, 0.1183503419072274, 0.2816496580927726,
@@ -65,7 +71,7 @@ typedef struct {
     const double *coeffs;
 } Problem;
 
-static double alpha_at(const Problem *p, double s) {
+INLINE double alpha_at(const Problem *p, double s) {
     int lo = 0, hi = p->pieces - 1;
     while (lo < hi) { /* the last piece whose left knot is <= s */
         int mid = (lo + hi + 1) / 2;
@@ -89,7 +95,7 @@ static double alpha_at(const Problem *p, double s) {
 
 /* -dP/dt at (P_A, P_D) = y, times the segment's length (the warp), into d (work on the stack:
  * no pointer into it can alias the inputs, so the products stay in registers) */
-static inline __attribute__((always_inline)) void rhs_of(const int n, const Problem *p, double cA, double cD,
+INLINE void rhs_of(const int n, const Problem *p, double cA, double cD,
                                                          double scale, const double *restrict y, double *restrict d) {
     const int nn = n * n;
     const double *restrict A = p->A, *restrict Fm = p->F, *restrict Qm = p->Q;
@@ -122,15 +128,15 @@ static inline __attribute__((always_inline)) void rhs_of(const int n, const Prob
 }
 
 /* the right-hand side compiled for the vehicle's six states (the loops unrolled), and for any n */
-static void rhs6(const Problem *p, double cA, double cD, double scale, const double *y, double *d) {
+INLINE void rhs6(const Problem *p, double cA, double cD, double scale, const double *y, double *d) {
     rhs_of(6, p, cA, cD, scale, y, d);
 }
 
-static void rhs_any(const Problem *p, double cA, double cD, double scale, const double *y, double *d) {
+INLINE void rhs_any(const Problem *p, double cA, double cD, double scale, const double *y, double *d) {
     rhs_of(p->n, p, cA, cD, scale, y, d);
 }
 
-static void rhs(const Problem *p, double cA, double cD, double scale, const double *y, double *d) {
+INLINE void rhs(const Problem *p, double cA, double cD, double scale, const double *y, double *d) {
     if (p->n == 6)
         rhs6(p, cA, cD, scale, y, d);
     else
@@ -139,7 +145,7 @@ static void rhs(const Problem *p, double cA, double cD, double scale, const doub
 
 /* per entry: atol of its block + rtol times the larger magnitude of u and v over its row, at least
  * row_floor times the block's largest (dop853.py, scale_of with rows) */
-static void scales(int n, const double *u, const double *v, const double atol[2], double rtol,
+INLINE void scales(int n, const double *u, const double *v, const double atol[2], double rtol,
                    double row_floor, double *rowmax, double *sc) {
     for (int q = 0; q < 2; q++) {
         double block = 0.0;
@@ -162,7 +168,7 @@ static void scales(int n, const double *u, const double *v, const double atol[2]
 }
 
 /* Hairer's initial step from |y| / |y'| over a segment of width 1 */
-static double first_step(int n, const double *y, const double *f, const double atol[2], double rtol,
+INLINE double first_step(int n, const double *y, const double *f, const double atol[2], double rtol,
                          double row_floor, double *rowmax, double *sc) {
     scales(n, y, y, atol, rtol, row_floor, rowmax, sc);
     double d0 = 0.0, d1 = 0.0;
@@ -183,20 +189,20 @@ typedef struct {
     double end, length, lo, hi;
 } Segment;
 
-static double alpha_in(const Problem *p, const Segment *g, int j, double sigma) {
+INLINE double alpha_in(const Problem *p, const Segment *g, int j, double sigma) {
     double s = g->end - (sigma - j) * g->length;
     if (s < g->lo) s = g->lo;
     if (s > g->hi) s = g->hi;
     return alpha_at(p, s);
 }
 
-static void member_rhs(const Problem *p, const Segment *g, int j, double sigma, const double *y, double *d) {
+INLINE void member_rhs(const Problem *p, const Segment *g, int j, double sigma, const double *y, double *d) {
     double a = alpha_in(p, g, j, sigma);
     rhs(p, 1.0 - a, a, g->length, y, d);
 }
 
 /* one member from sigma = 0 to m; y: its (2, n, n) terminal values in, solution out */
-static int member(const Problem *p, int m, const Segment *seg, const double *h_max, const double atol[2],
+INLINE int member_body(const Problem *p, int m, const Segment *seg, const double *h_max, const double atol[2],
                   double rtol, double row_floor, long max_steps, double *y, double *work, long *evals) {
     const int n = p->n, dim = 2 * n * n;
     double *K = work, *ynew = K + STAGES * dim, *ys = ynew + dim, *S8 = ys + dim, *S5 = S8 + dim,
@@ -275,42 +281,109 @@ static int member(const Problem *p, int m, const Segment *seg, const double *h_m
     return TK_OK;
 }
 
-/* All members; returns TK_OK, or the first failure with its member in *failed.
- * seg: (4, m, M) ends, lengths, lows, highs; h_max: (m, M); atol: (2, M);
- * P: (2, M, n, n), terminal values in, solutions out; evals (M): each member's evaluations of the
- * right-hand side (of the members integrated: those after a failure are left as they were). */
-EXPORT int tk_scheduled(int n, int M, int m, const double *A, const double *F, const double *Q,
-                 const double *seg, const double *h_max, const double *atol, double rtol, double row_floor,
-                 long max_steps, int pieces, const double *knots, const long *offsets, const double *coeffs,
-                 double *P, long *evals, int *failed) {
-    const int nn = n * n, dim = 2 * nn;
+#define MEMBER_ARGS const Problem *p, int m, const Segment *seg, const double *h_max, const double atol[2], \
+    double rtol, double row_floor, long max_steps, double *y, double *work, long *evals
+static int member_base(MEMBER_ARGS) {
+    return member_body(p, m, seg, h_max, atol, rtol, row_floor, max_steps, y, work, evals);
+}
+
+__attribute__((target("avx2,fma"))) static int member_avx2(MEMBER_ARGS) {
+    return member_body(p, m, seg, h_max, atol, rtol, row_floor, max_steps, y, work, evals);
+}
+
+/* whether this processor runs member_avx2: AVX, FMA and AVX2 by CPUID, and the AVX registers
+ * saved by the system (XGETBV); read here, not by __builtin_cpu_supports, which some compilers'
+ * runtimes leave unset in a shared library */
+EXPORT int tk_has_avx2(void) {
+    unsigned a, b, c, d;
+    if (!__get_cpuid(1, &a, &b, &c, &d)) return 0;
+    if (!((c >> 12) & 1) || !((c >> 27) & 1) || !((c >> 28) & 1)) return 0; /* FMA, OSXSAVE, AVX */
+    unsigned lo, hi;
+    __asm__ volatile("xgetbv" : "=a"(lo), "=d"(hi) : "c"(0));
+    if ((lo & 6) != 6) return 0; /* the XMM and YMM state */
+    if (!__get_cpuid_count(7, 0, &a, &b, &c, &d)) return 0;
+    return (b >> 5) & 1; /* AVX2 */
+}
+
+/* One call's members, shared by its threads: each takes the next member not yet taken. */
+typedef struct {
+    Problem p;
+    int M, m;
+    const double *seg, *h_max, *atol;
+    double rtol, row_floor;
+    long max_steps;
+    double *P;
+    long *evals;
+    int *status; /* (M) each member's */
+    int avx2;    /* member_avx2, else member_base */
+    int next;    /* the next member to take (atomic) */
+} Job;
+
+static void *worker(void *arg) {
+    Job *job = arg;
+    const int n = job->p.n, nn = n * n, dim = 2 * nn, M = job->M, m = job->m;
     /* work (K: STAGES stages, ynew, ys, S8, S5, S3: (STAGES + 5) dim; rowmax, sc: 4 n), y (dim), h_max (m) */
     double *mem = malloc(sizeof(double) * ((size_t)(STAGES + 6) * dim + 4 * (size_t)n + (size_t)m));
     Segment *segs = malloc(sizeof(Segment) * (size_t)(m > 0 ? m : 1));
-    if (!mem || !segs) {
-        free(mem);
-        free(segs);
-        return TK_NO_MEMORY;
-    }
-    Problem p = {n, A, F, Q, pieces, knots, offsets, coeffs};
-    double *work = mem, *y = work + (STAGES + 5) * dim + 4 * n, *hm = y + dim;
-    int status = TK_OK;
-    for (int k = 0; k < M && status == TK_OK; k++) {
-        for (int j = 0; j < m; j++) {
-            segs[j].end = seg[(0 * m + j) * M + k];
-            segs[j].length = seg[(1 * m + j) * M + k];
-            segs[j].lo = seg[(2 * m + j) * M + k];
-            segs[j].hi = seg[(3 * m + j) * M + k];
-            hm[j] = h_max[j * M + k];
+    double *work = mem, *y = mem ? work + (STAGES + 5) * dim + 4 * n : NULL, *hm = mem ? y + dim : NULL;
+    for (;;) {
+        int k = __atomic_fetch_add(&job->next, 1, __ATOMIC_RELAXED);
+        if (k >= M) break;
+        job->evals[k] = 0;
+        if (!mem || !segs) {
+            job->status[k] = TK_NO_MEMORY;
+            continue;
         }
-        for (int q = 0; q < 2; q++) memcpy(y + q * nn, P + ((size_t)q * M + k) * nn, sizeof(double) * nn);
-        double at[2] = {atol[k], atol[M + k]};
-        evals[k] = 0;
-        status = member(&p, m, segs, hm, at, rtol, row_floor, max_steps, y, work, evals + k);
-        if (status != TK_OK) *failed = k;
-        for (int q = 0; q < 2; q++) memcpy(P + ((size_t)q * M + k) * nn, y + q * nn, sizeof(double) * nn);
+        for (int j = 0; j < m; j++) {
+            segs[j].end = job->seg[(0 * m + j) * M + k];
+            segs[j].length = job->seg[(1 * m + j) * M + k];
+            segs[j].lo = job->seg[(2 * m + j) * M + k];
+            segs[j].hi = job->seg[(3 * m + j) * M + k];
+            hm[j] = job->h_max[j * M + k];
+        }
+        for (int q = 0; q < 2; q++) memcpy(y + q * nn, job->P + ((size_t)q * M + k) * nn, sizeof(double) * nn);
+        double at[2] = {job->atol[k], job->atol[M + k]};
+        job->status[k] = (job->avx2 ? member_avx2 : member_base)(&job->p, m, segs, hm, at, job->rtol, job->row_floor,
+                                                                 job->max_steps, y, work, job->evals + k);
+        for (int q = 0; q < 2; q++) memcpy(job->P + ((size_t)q * M + k) * nn, y + q * nn, sizeof(double) * nn);
     }
     free(mem);
     free(segs);
-    return status;
+    return NULL;
+}
+
+/* All members, on up to `threads` threads (the calling one among them); each member is
+ * integrated alone, so the numbers do not depend on the threads. Returns TK_OK, or the failure
+ * of the first member that failed with that member in *failed.
+ * seg: (4, m, M) ends, lengths, lows, highs; h_max: (m, M); atol: (2, M);
+ * P: (2, M, n, n), terminal values in, solutions out; evals (M): each member's evaluations of the
+ * right-hand side; avx2: 1 for the AVX2/FMA build where the processor has them (its sums are
+ * rounded otherwise: the numbers differ in the last bits), 0 for the one for any x86-64. */
+EXPORT int tk_scheduled(int n, int M, int m, const double *A, const double *F, const double *Q,
+                        const double *seg, const double *h_max, const double *atol, double rtol, double row_floor,
+                        long max_steps, int pieces, const double *knots, const long *offsets, const double *coeffs,
+                        double *P, long *evals, int *failed, int threads, int avx2) {
+    int *status = malloc(sizeof(int) * (size_t)(M > 0 ? M : 1));
+    if (!status) return TK_NO_MEMORY;
+    Job job = {{n, A, F, Q, pieces, knots, offsets, coeffs}, M, m, seg, h_max, atol, rtol, row_floor,
+               max_steps, P, evals, status, avx2 && tk_has_avx2(), 0};
+    if (threads > M) threads = M;
+    if (threads > TK_MAX_THREADS) threads = TK_MAX_THREADS;
+    pthread_t others[TK_MAX_THREADS];
+    int started = 0;
+    for (int i = 1; i < threads; i++) { /* a thread that cannot start leaves its members to the others */
+        if (pthread_create(&others[started], NULL, worker, &job) != 0) break;
+        started++;
+    }
+    worker(&job);
+    for (int i = 0; i < started; i++) pthread_join(others[i], NULL);
+    int result = TK_OK;
+    for (int k = 0; k < M; k++)
+        if (status[k] != TK_OK) {
+            result = status[k];
+            *failed = k;
+            break;
+        }
+    free(status);
+    return result;
 }

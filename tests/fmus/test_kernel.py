@@ -191,10 +191,11 @@ def test_an_untabled_schedule_is_integrated_in_python(monkeypatch):
     result as the kernel on a schedule it can hold."""
     ts = np.array([0.2, 1.6])
     args = (A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 1.0, ts, 1.5, _sigmoid, (1.0, 3.0))
-    compiled = solve_scheduled_batch(*args, rtol=1e-11)
+    full = ric.full_authority(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 1.0, 1.5)  # (its frozen solves: the kernel's too)
+    compiled = solve_scheduled_batch(*args, rtol=1e-11, full=full)
     monkeypatch.setattr(kernel, "schedule_table", lambda *a, **k: None)
     monkeypatch.setattr(kernel, "scheduled", lambda *a, **k: pytest.fail("the kernel ran without a table"))
-    python = solve_scheduled_batch(*args, rtol=1e-11)
+    python = solve_scheduled_batch(*args, rtol=1e-11, full=full)
     for c, p in zip(compiled, python):
         assert rel(c, p) < 1e-11
 
@@ -247,3 +248,67 @@ def test_each_fmu_ships_the_kernel_of_its_sources(built_fmus, tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path).stdout
     loaded, how = out.splitlines()
     assert loaded == "True" and str(tmp_path / "resources" / package / "common" / kernel.library_name()) in how, out
+
+
+def _batch_call():
+    """One kernel call of 12 members of the vehicle game (a sigmoid transition)."""
+    ts = np.linspace(-0.5, 3.0, 12)
+    captured = {}
+    integrate = kernel.scheduled
+
+    def spy(*a, **k):
+        captured["args"] = (a, k)
+        return integrate(*a, **k)
+    kernel.scheduled = spy
+    try:
+        solve_scheduled_batch(A, B, B, Q_A_MAX, Q_D_MAX, 0.2, 1.0, ts, 1.5, _sigmoid, (1.0, 3.0), rtol=1e-10,
+                              full=ric.full_authority(A, B, B, Q_A_MAX, Q_D_MAX, 0.2, 1.0, 1.5))
+    finally:
+        kernel.scheduled = integrate
+    a, k = captured["args"]
+    return a, k
+
+
+def test_threads_and_builds_give_the_same_numbers(monkeypatch):
+    """The members are integrated one by one, whichever thread takes them: 1, 2 and 5 threads
+    give the same numbers bit for bit. The AVX2/FMA build (where this processor has it; else the
+    call falls back to the other build, bit for bit) rounds its sums otherwise, and so takes
+    other steps now and then: within a tenth of rtol (1e-10) of the build for any x86-64 (measured
+    at most 6.2e-13), and within 2 % as many evaluations in all."""
+    a, k = _batch_call()
+    runs = {}
+    for threads in (1, 2, 5):
+        monkeypatch.setenv("TAKEOVER_KERNEL_THREADS", str(threads))
+        runs[threads] = kernel.scheduled(*a, **k, avx2=False)
+    for threads in (2, 5):
+        assert np.array_equal(runs[threads][0], runs[1][0]) and np.array_equal(runs[threads][1], runs[1][1])
+    base, fast = runs[1], kernel.scheduled(*a, **k, avx2=True)
+    has = bool(kernel._load().tk_has_avx2())
+    assert ("with AVX2 and FMA" in kernel.status()) == has
+    if not has:
+        assert np.array_equal(fast[0], base[0])
+    scale = np.abs(base[0]).max(axis=(2, 3))
+    assert np.all(np.abs(fast[0] - base[0]).max(axis=(2, 3)) <= 1e-11 * scale)
+    assert abs(fast[1].sum() - base[1].sum()) <= 0.02 * base[1].sum()
+
+
+@pytest.mark.parametrize("name, value", [("TAKEOVER_KERNEL_THREADS", "0"), ("TAKEOVER_KERNEL_THREADS", "two"),
+                                         ("TAKEOVER_KERNEL_THREADS", "65"), ("TAKEOVER_KERNEL_AVX2", "yes")])
+def test_a_bad_setting_is_named(monkeypatch, name, value):
+    """A setting of the kernel's environment that is not one: an error naming it and its value."""
+    monkeypatch.setenv(name, value)
+    with pytest.raises(ValueError, match=f"{name} = {value!r}"):
+        kernel.threads() if "THREADS" in name else kernel.avx2_wanted()
+
+
+def test_full_authority_compiled_and_in_python():
+    """full_authority's two frozen solves (each player alone, rtol 1e-6: a scale) compiled and in
+    Python: sizes, gains and rates within 1e-6 (measured about 1e-8)."""
+    strong = np.diag([0, 0, 0, 5.0, 0, 20.0])
+    for Q_A, R_A in ((Q_A_MAX, 1.0), (strong, 0.05)):
+        compiled = ric.full_authority(A, B, B, Q_A, Q_D_MAX, R_A, 1.0, 1.5, np.eye(6), None)
+        with kernel.python_only():
+            python = ric.full_authority(A, B, B, Q_A, Q_D_MAX, R_A, 1.0, 1.5, np.eye(6), None)
+        for x, y in zip((*compiled.sizes, *compiled.gains, compiled.rate, *compiled.alone),
+                        (*python.sizes, *python.gains, python.rate, *python.alone)):
+            assert x == pytest.approx(y, rel=1e-6)
