@@ -102,7 +102,8 @@ def measure(draws: int, python: bool = False) -> list[dict]:
         full = riccati.full_authority(g.A, g.B_A, g.B_D, g.Q_A_max, g.Q_D_max, g.R_A, g.R_D, g.T,
                                       g.S_A_max, g.S_D_max)
         loop = core.sampled_loop(0.01) if hasattr(core, "sampled_loop") else None
-        out.append(dict(draw=i, wall=wall, model=PER_CALL * counts[0] + PER_MEMBER * counts[1] + PER_KERNEL_EVAL * compiled,
+        model = PER_CALL * counts[0] + PER_MEMBER * counts[1] + PER_KERNEL_EVAL * compiled
+        out.append(dict(draw=i, wall=wall, model=model,
                         solves=core.schedule_map.n_solves, rate=full.rate,
                         unstable=None if loop is None else not loop.stable))
     return out

@@ -5,7 +5,8 @@ cosmic-ray mutates the files in place, so the run works on a copy of the tree in
 give the system's start values): an interrupted run never leaves a mutant in the sources.
 Every mutant runs a bounded set of fast tests with ``TAKEOVER_TEST_CORES_ONLY=1`` (tests that
 need FMUs built from the mutated sources are skipped; the in-process Algorithm 1 is compared
-with the independent reference instead). Results: ``.mutation/<name>.sqlite`` and the report
+with the independent reference instead), and but for the kernel's session with
+``TAKEOVER_KERNEL=python`` (:func:`kernel_setting`). Results: ``.mutation/<name>.sqlite`` and the report
 ``.mutation/<name>.txt`` (the surviving mutants with their diffs), and the score on stdout.
 
     .venv/bin/python build/mutation.py                 # the cores (vehicle, data, transition, track)
@@ -14,6 +15,7 @@ with the independent reference instead). Results: ``.mutation/<name>.sqlite`` an
     .venv/bin/python build/mutation.py --dop853        # fmus/common/dop853.py (DOP853_TESTS)
     .venv/bin/python build/mutation.py --gainmap       # fmus/common/gainmap.py (GAINMAP_TESTS)
     .venv/bin/python build/mutation.py --gainmap --lines 35-40,170-182  # only mutants on those lines
+    .venv/bin/python build/mutation.py --kernel        # fmus/common/kernel.py (KERNEL_TESTS)
     .venv/bin/python build/mutation.py --report-only   # the reports of finished sessions
     .venv/bin/python build/mutation.py --resume        # go on with the pending mutants
     .venv/bin/python build/mutation.py --rerun-survivors  # new tests/ into the copy, survivors again
@@ -83,12 +85,17 @@ DOP853_TESTS = ["tests/fmus/test_dop853.py"] + RICCATI_TESTS[:4]
 #: map fails, instead of running to cosmic-ray's 300 s)
 GAINMAP_TESTS = ["--timeout=30", "tests/fmus/test_gainmap.py", "tests/fmus/test_player_core.py", "--deselect",
                  "tests/fmus/test_player_core.py::test_infinite_game_without_a_solution_at_alpha_0_names_the_adas_weights"]
+#: the compiled kernel's Python side (its schedule table, the call, its settings): its own tests
+#: (against the Python integration and solve_ivp; the FMU's copy skips), then the scheduled map's
+#: (1.5 s and 5 s; the C source itself is not mutated: cosmic-ray mutates Python)
+KERNEL_TESTS = ["--timeout=30", "tests/fmus/test_kernel.py", "tests/fmus/test_gainmap.py"]
 SESSIONS = {
     "cores": (CORES, FAST_TESTS),
     "riccati": (["fmus/common/riccati.py"], RICCATI_TESTS),
     "sampled": (["fmus/common/sampled.py"], SAMPLED_TESTS),
     "dop853": (["fmus/common/dop853.py"], DOP853_TESTS),
     "gainmap": (["fmus/common/gainmap.py"], GAINMAP_TESTS),
+    "kernel": (["fmus/common/kernel.py"], KERNEL_TESTS),
 }
 
 
@@ -159,11 +166,18 @@ def serve() -> None:
                     conn.sendall(str(os.waitstatus_to_exitcode(status) % 256).encode())
 
 
+def kernel_setting(name: str) -> dict:
+    """The tests of a session mutating Python integrate in Python (``TAKEOVER_KERNEL=python``):
+    build/out holds the compiled kernel, which would otherwise integrate the scheduled horizon
+    in place of the mutated riccati.py and dop853.py; the kernel's session runs it."""
+    return {} if name == "kernel" else {"TAKEOVER_KERNEL": "python"}
+
+
 @contextlib.contextmanager
-def fork_server():
+def fork_server(name: str):
     """The server (``serve``) running in the tree, for the duration of the block."""
     SOCKET.unlink(missing_ok=True)
-    env = {**os.environ, "TAKEOVER_TEST_CORES_ONLY": "1", "OPENBLAS_NUM_THREADS": "1"}
+    env = {**os.environ, "TAKEOVER_TEST_CORES_ONLY": "1", "OPENBLAS_NUM_THREADS": "1", **kernel_setting(name)}
     proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--serve"], cwd=TREE, env=env)
     try:
         for _ in range(600):
@@ -308,6 +322,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sampled", action="store_true", help="mutate fmus/common/sampled.py instead of the cores")
     ap.add_argument("--dop853", action="store_true", help="mutate fmus/common/dop853.py instead of the cores")
     ap.add_argument("--gainmap", action="store_true", help="mutate fmus/common/gainmap.py instead of the cores")
+    ap.add_argument("--kernel", action="store_true", help="mutate fmus/common/kernel.py instead of the cores")
     ap.add_argument("--lines", type=line_ranges, metavar="A-B,...",
                     help="a new session's mutants on these lines of the file only (e.g. a change's lines)")
     ap.add_argument("--report-only", action="store_true")
@@ -315,18 +330,18 @@ def main(argv=None) -> int:
     ap.add_argument("--rerun-survivors", action="store_true",
                     help="copy tests/ into the tree again and run the surviving mutants with them")
     args = ap.parse_args(argv)
-    name = next((n for n in ("riccati", "sampled", "dop853", "gainmap") if getattr(args, n)), "cores")
+    name = next((n for n in ("riccati", "sampled", "dop853", "gainmap", "kernel") if getattr(args, n)), "cores")
     WORK.mkdir(exist_ok=True)
     env = {**os.environ, "TAKEOVER_TEST_CORES_ONLY": "1"}
     cr = str(VENV_BIN / "cosmic-ray")
     cfg, session = WORK / f"{name}.toml", WORK / f"{name}.sqlite"
     if args.rerun_survivors:
-        with fork_server():
+        with fork_server(name):
             rerun(name, cr, env)
         return 0
     if args.resume:
         restore(name)  # a stopped run leaves its mutant in the copy
-        with fork_server():
+        with fork_server(name):
             subprocess.run([cr, "exec", str(config(name)), str(session)], cwd=TREE, env=env, check=True)
     elif not args.report_only:
         copy_tree()
@@ -337,7 +352,7 @@ def main(argv=None) -> int:
                        check=True)
         if args.lines:
             skip_other_lines(session, args.lines)
-        with fork_server():
+        with fork_server(name):
             base = subprocess.run([cr, "baseline", str(cfg)], cwd=TREE, env=env)
             if base.returncode != 0:
                 sys.exit("the baseline (unmutated) test run fails: fix the tests first")

@@ -42,6 +42,9 @@ SOURCE = Path(__file__).with_name("riccati_kernel.c")
 TABLE_TOL = 1e-14
 #: nodes per piece of the schedule table; the most pieces, and the narrowest (of its stretch)
 TABLE_NODES, TABLE_PIECES, TABLE_MIN_WIDTH = 32, 2048, 1e-9
+#: the largest state the kernel integrates (its work for the right-hand side is on the stack:
+#: 4 n^2 doubles); a larger game is integrated in Python
+MAX_N = 64
 #: the most threads (riccati_kernel.c's TK_MAX_THREADS), and the most by default
 MAX_THREADS, DEFAULT_THREADS = 64, 8
 #: what the kernel's failure codes mean (the messages of fmus.common.dop853.IntegrationError)
@@ -245,8 +248,11 @@ def scheduled(A: np.ndarray, F: np.ndarray, Q: np.ndarray, segments: np.ndarray,
     M = P.shape[1]
     m = segments.shape[1]
     arrays = [np.ascontiguousarray(x, dtype=float) for x in (A, F, Q, segments, h_max, atol)]
-    if [x.shape for x in arrays] != [(n, n), (2, n, n), (2, n, n), (4, m, M), (m, M), (2, M)] or P.shape != (2, M, n, n):
+    shapes = [(n, n), (2, n, n), (2, n, n), (4, m, M), (m, M), (2, M)]
+    if [x.shape for x in arrays] != shapes or P.shape != (2, M, n, n):
         raise ValueError("the kernel's arrays do not have the shapes of one problem")
+    if n > MAX_N:
+        raise ValueError(f"the kernel integrates states of up to {MAX_N}, not {n}")
     out = np.array(P, dtype=float, order="C")
     evals, failed = np.zeros(M, dtype=np.dtype(c_long)), c_int(-1)
     pd = lambda x: x.ctypes.data_as(POINTER(c_double))

@@ -296,7 +296,8 @@ def full_authority(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T, S_A_max=None, S_D
     SA, SD = _mat_Q(S_A_max, n, "S_A_max"), _mat_Q(S_D_max, n, "S_D_max")
     zero = np.zeros((n, n))
     atol = 1e-9 * max(np.abs(QA).max(), np.abs(QD).max(), 1e-300)
-    if kernel.available():  # compiled: member 0 the ADAS alone (alpha 0), member 1 the driver (alpha 1)
+    if kernel.available() and n <= kernel.MAX_N:
+        # compiled: member 0 the ADAS alone (alpha 0), member 1 the driver alone (alpha 1)
         T = float(T)
         ends = np.array([T, 3.0 * T])  # their horizons [0, T] and [2 T, 3 T] of one constant-wise schedule
         segments = np.stack((ends, [T, T], ends - T + 8 * np.spacing(3 * T), ends - 8 * np.spacing(3 * T)))[:, None]
@@ -417,7 +418,7 @@ def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha,
         rates[0, bounds[1] >= bps[-1]] = min(rate, full.alone[int(after)])
     with np.errstate(divide="ignore"):  # the step in warped time: each member's segment has its length
         h_max = STIFF_LIMIT / (rates * lengths)
-    if kernel.available():  # the same integration compiled (fmus/common/kernel.py)
+    if kernel.available() and n <= kernel.MAX_N:  # the same integration compiled (fmus/common/kernel.py)
         table = kernel.schedule_table(alpha, float(ts.min()), float(ts.max() + T), bps)
         if table is not None:
             try:

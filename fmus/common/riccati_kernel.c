@@ -2,7 +2,7 @@
  * solve_scheduled_batch) compiled: the same DOP853 (fmus/common/dop853.py, members with steps
  * of their own), the same right-hand side (riccati.py, _rhs_pair) and the same time warp, one
  * member after the other, with no Python between the stages. fmus/common/kernel.py loads it and
- * says what it is; without it the Python integration runs. C99, no library but libm.
+ * says what it is; without it the Python integration runs. C99, with libm and pthreads only.
  *
  * Member k integrates warped time sigma from 0 to m (segment j is [j, j + 1]; the absolute time
  * is s = end - (sigma - j) length, clamped to [lo, hi] strictly inside the segment) both
@@ -94,9 +94,10 @@ INLINE double alpha_at(const Problem *p, double s) {
 }
 
 /* -dP/dt at (P_A, P_D) = y, times the segment's length (the warp), into d (work on the stack:
- * no pointer into it can alias the inputs, so the products stay in registers) */
-INLINE void rhs_of(const int n, const Problem *p, double cA, double cD,
-                                                         double scale, const double *restrict y, double *restrict d) {
+ * no pointer into it can alias the inputs, so the products stay in registers; n is at most
+ * kernel.py's MAX_N, 4 n^2 doubles) */
+INLINE void rhs_of(const int n, const Problem *p, double cA, double cD, double scale, const double *restrict y,
+                   double *restrict d) {
     const int nn = n * n;
     const double *restrict A = p->A, *restrict Fm = p->F, *restrict Qm = p->Q;
     double G[2 * nn], Cm[nn], H[nn], N[nn];

@@ -530,9 +530,10 @@ def driver_homes(specs: Sequence[RunSpec], workers: Sequence[str]) -> dict[str, 
     """A preferred worker per driver, balancing the number of runs.
 
     Runs of one driver share one game, whose verified gain map is the expensive part of a
-    run's initialization (about a second) and is cached per process (fmus.common.game); so
-    each driver's runs go to one worker (a loose restriction: if that worker is lost, any
-    other takes them). With one worker (or none known yet) there is nothing to choose."""
+    run's initialization (up to tenths of a second: benchmarks/bench_game.py) and is cached
+    per process (fmus.common.game); so each driver's runs go to one worker (a loose
+    restriction: if that worker is lost, any other takes them). With one worker (or none known
+    yet) there is nothing to choose."""
     if len(workers) < 2:
         return {}
     count: dict[str, int] = {}

@@ -4,6 +4,7 @@ the tolerance), against solve_ivp of the equations written out again (game_refer
 schedule table against the transitions' formulas, its failures, and the copy each FMU ships."""
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import zipfile
@@ -17,13 +18,18 @@ from fmus.common.riccati import solve_scheduled_batch
 from fmus.common.transition import STRATEGIES, TransitionParams, alpha_array, is_schedulable
 from game_reference import A, B, Bc, Q_A_MAX, Q_D_MAX, ref_coupled, rel
 
-pytestmark = pytest.mark.skipif(not kernel.available(), reason="the compiled kernel is not built")
+@pytest.fixture(autouse=True)
+def compiled():
+    """Every test here needs the compiled kernel: `make fmus` builds it, so a missing one fails
+    (not a silent slow path); skipped only where it is switched off on purpose
+    (``TAKEOVER_KERNEL=python``, e.g. the mutation runs over the Python integration)."""
+    if os.environ.get("TAKEOVER_KERNEL", "").strip().lower() == "python":
+        pytest.skip("TAKEOVER_KERNEL=python: the compiled kernel is switched off")
+    assert kernel.available(), kernel.status()
 
 
 def test_the_repository_runs_the_compiled_kernel():
-    """`make fmus` compiles it beside the FMUs, so the repository's own runs use it (else every
-    test below is skipped, which the CI would show): a failing test, not a silent slow path."""
-    assert kernel.available(), kernel.status()
+    """`make fmus` compiles it beside the FMUs, so the repository's own runs use it."""
     assert "compiled" in kernel.status() and kernel.library_name() in kernel.status()
 
 
@@ -229,7 +235,7 @@ def test_python_only_and_the_switch_by_environment(tmp_path):
     assert kernel.available()
     code = "from fmus.common import kernel; print(kernel.available(), kernel.status())"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                         env={**__import__("os").environ, "TAKEOVER_KERNEL": "python"}).stdout
+                         env={**os.environ, "TAKEOVER_KERNEL": "python"}).stdout
     assert out.startswith("False") and "TAKEOVER_KERNEL=python" in out
 
 

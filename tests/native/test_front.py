@@ -81,19 +81,24 @@ def _glibc_versions(library: Path) -> set[tuple[int, ...]]:
 
 @pytest.mark.skipif(shutil.which("objdump") is None, reason="objdump (binutils) is needed")
 def test_every_native_library_of_every_fmu_needs_at_most_glibc_2_17(built_fmus, tmp_path):
+    """Both libraries of every FMU: its front (binaries/linux64) and the Riccati kernel beside its
+    copy of fmus/common (fmus/common/kernel.py), which Python loads; no other."""
     import zipfile
+    from fmus.common import kernel
     checked = 0
     for name, path in built_fmus.items():
         with zipfile.ZipFile(path) as z:
-            libraries = [n for n in z.namelist() if n.startswith("binaries/") and ".so" in n]
-            assert libraries == [f"binaries/linux64/{name}.so"], libraries
+            libraries = sorted(n for n in z.namelist() if ".so" in n)
+            assert len(libraries) == 2 and libraries[0] == f"binaries/linux64/{name}.so", libraries
+            assert libraries[1].startswith("resources/_takeover_") and \
+                libraries[1].endswith(f"/common/{kernel.library_name()}"), libraries
             for arc in libraries:
                 library = Path(z.extract(arc, tmp_path / name))
                 versions = _glibc_versions(library)
                 assert versions, f"{arc}: objdump found no GLIBC symbol versions"  # it does read them
                 assert max(versions) <= (2, 17), f"{name}: {arc} needs GLIBC_{'.'.join(map(str, max(versions)))}"
                 checked += 1
-    assert checked == 5
+    assert checked == 10
 
 
 @pytest.mark.skipif(shutil.which("objdump") is None, reason="objdump (binutils) is needed")
