@@ -12,13 +12,15 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["IntegrationError", "dop853", "N_STAGES", "A", "B", "C", "E3", "E5"]
+__all__ = ["IntegrationError", "dop853", "MAX_STEPS", "N_STAGES", "A", "B", "C", "E3", "E5"]
 
 
 class IntegrationError(RuntimeError):
     """The integration diverged or could not meet its tolerance."""
 
 
+#: the most steps (attempts) of an integration before it gives up
+MAX_STEPS = 100_000
 #: stages per step (a 13th evaluation, at the step's end, serves the error estimate and is
 #: the first stage of the next step)
 N_STAGES = 12
@@ -86,7 +88,7 @@ def _max_last(a: np.ndarray) -> np.ndarray:
     return m
 
 
-def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol, max_steps: int = 100_000,
+def dop853(fun, t0: float, t1: float, y0: np.ndarray, rtol: float, atol, max_steps: int = MAX_STEPS,
            groups: int = 0, rows: int = 0, row_floor: float = 0.0, members: int = 0, breaks=(),
            h_max=None):
     """Integrate ``y' = fun(t, y)`` from ``t0`` to ``t1`` with DOP853 (Hairer's tableau and

@@ -50,7 +50,7 @@ MAX_THREADS, DEFAULT_THREADS = 64, 8
 #: what the kernel's failure codes mean (the messages of fmus.common.dop853.IntegrationError)
 FAILURES = {1: "diverged (non-finite values): the solution escapes to infinity within the horizon?",
             2: "failed: step size too small", 3: "needed more than {max_steps} steps",
-            4: "failed: out of memory"}
+            4: "failed: out of memory", 5: "failed: the schedule table is not one"}
 
 
 def library_name() -> str:
@@ -70,31 +70,45 @@ _state: dict = {}
 COUNTS = {"calls": 0, "evals": 0}
 
 
+def _open(path: Path):
+    """The library at ``path`` with its functions declared; OSError or AttributeError (a
+    function missing) if it is not one."""
+    lib = ctypes.CDLL(str(path))
+    pd, pl = POINTER(c_double), POINTER(c_long)
+    lib.tk_scheduled.argtypes = [c_int, c_int, c_int, pd, pd, pd, pd, pd, pd, c_double, c_double, c_long,
+                                 c_int, c_long, pd, pl, pd, pd, pl, c_int, c_int]
+    lib.tk_scheduled.restype = c_int
+    lib.tk_has_avx2.restype = c_int
+    return lib
+
+
 def _load():
     if "lib" in _state:
         return _state["lib"]
     lib, how = None, ""
-    if os.environ.get("TAKEOVER_KERNEL", "").lower() == "python":
+    setting = os.environ.get("TAKEOVER_KERNEL", "").strip().lower()
+    if setting not in ("", "compiled", "python"):
+        raise ValueError(f"TAKEOVER_KERNEL = {os.environ['TAKEOVER_KERNEL']!r}: must be 'compiled' or 'python' "
+                         "(or unset: compiled where the library is there)")
+    if setting == "python":
         how = "the Python integration (TAKEOVER_KERNEL=python)"
     elif not SOURCE.is_file():
         how = f"the Python integration ({SOURCE.name} is missing)"
     else:
         found = [p for p in _candidates() if p.is_file()]
-        if not found:
-            how = f"the Python integration (no {library_name()}: `make fmus` compiles it)"
-        else:
+        how = f"the Python integration (no {library_name()}: `make fmus` compiles it)"
+        refused = []
+        for path in found:  # the first that loads
             try:
-                lib = ctypes.CDLL(str(found[0]))
-                fn = lib.tk_scheduled
-                pd, pl, pi = POINTER(c_double), POINTER(c_long), POINTER(c_int)
-                fn.argtypes = [c_int, c_int, c_int, pd, pd, pd, pd, pd, pd, c_double, c_double, c_long,
-                               c_int, pd, pl, pd, pd, pl, pi, c_int, c_int]
-                fn.restype = c_int
-                lib.tk_has_avx2.restype = c_int
-                build = "with AVX2 and FMA" if lib.tk_has_avx2() else "for any x86-64 (no AVX2 and FMA here)"
-                how = f"compiled ({found[0]}), {build}"
+                lib = _open(path)
             except (OSError, AttributeError) as e:
-                lib, how = None, f"the Python integration ({found[0].name} does not load: {e})"
+                refused.append(f"{path} does not load: {e}")
+                continue
+            build = "with AVX2 and FMA" if lib.tk_has_avx2() else "for any x86-64 (no AVX2 and FMA here)"
+            how = f"compiled ({path}), {build}"
+            break
+        if lib is None and refused:
+            how = f"the Python integration ({'; '.join(refused)})"
     _state["lib"], _state["how"] = lib, how
     return lib
 
@@ -106,10 +120,10 @@ def threads() -> int:
     value = os.environ.get("TAKEOVER_KERNEL_THREADS", "").strip()
     if not value:
         try:
-            cpus = len(os.sched_getaffinity(0))
-        except (AttributeError, OSError):
+            cpus = len(os.sched_getaffinity(0))  # at least 1
+        except (AttributeError, OSError):  # not Linux
             cpus = os.cpu_count() or 1
-        return max(1, min(cpus, DEFAULT_THREADS))
+        return min(cpus, DEFAULT_THREADS)
     if not value.isdigit() or not 1 <= int(value) <= MAX_THREADS:
         raise ValueError(f"TAKEOVER_KERNEL_THREADS = {value!r}: must be a whole number from 1 to {MAX_THREADS}")
     return int(value)
@@ -150,12 +164,22 @@ def python_only():
 class ScheduleTable:
     """``alpha`` as the kernel reads it: pieces ``[knots[p], knots[p + 1]]`` with Chebyshev
     coefficients ``coeffs[offsets[p]:offsets[p + 1]]`` (first kind, on the piece mapped to
-    [-1, 1])."""
+    [-1, 1]). ValueError unless the knots are finite and increasing and every piece has
+    coefficients of its own (the kernel checks the same again)."""
 
     def __init__(self, knots: np.ndarray, offsets: np.ndarray, coeffs: np.ndarray):
         self.knots = np.ascontiguousarray(knots, dtype=float)
         self.offsets = np.ascontiguousarray(offsets, dtype=np.dtype(c_long))
         self.coeffs = np.ascontiguousarray(coeffs, dtype=float)
+        k, o = self.knots, self.offsets
+        if not (k.ndim == 1 and len(k) >= 2 and o.shape == k.shape and np.all(np.isfinite(k))
+                and np.all(np.diff(k) > 0) and o[0] == 0 and np.all(np.diff(o) > 0)
+                and o[-1] == len(self.coeffs) and np.all(np.isfinite(self.coeffs))):
+            raise ValueError("a schedule table needs increasing finite knots and coefficients for each piece")
+
+    @property
+    def pieces(self) -> int:
+        return len(self.knots) - 1
 
     def __call__(self, s) -> np.ndarray:
         """The table at times ``s`` (as the kernel evaluates it, before clamping to [0, 1])."""
@@ -207,22 +231,23 @@ def schedule_table(alpha: Callable[[np.ndarray], np.ndarray], lo: float, hi: flo
             exact = np.asarray(alpha(inner(check)), dtype=float)
             if not (np.all(np.isfinite(values)) and np.all(np.isfinite(exact))):
                 return None
-            if np.all(values == values[0]) and np.all(exact == values[0]):
-                pieces.append((a, b, values[:1].copy()))  # constant: exactly (a player alone stays alone)
+            least, most = min(values.min(), exact.min()), max(values.max(), exact.max())
+            if least == most:  # constant: exactly (a player alone stays alone)
+                pieces.append((a, b, np.array([least])))
                 continue
             c = _fit(values)
-            if np.abs(T_check @ c - exact).max() <= TABLE_TOL:
-                # the trailing coefficients that together move it by less than a tenth of the
-                # tolerance are left out (each costs the kernel a term at every evaluation)
-                tail = np.cumsum(np.abs(c[::-1]))[::-1]  # tail[k] = sum of |c_j|, j >= k
-                keep = max(1, int(np.count_nonzero(tail > 0.1 * TABLE_TOL)))
-                pieces.append((a, b, c[:keep]))
+            # the fewest leading coefficients within the tolerance at the check points: those of
+            # rounding size are left out (each costs the kernel a term at every evaluation), and
+            # what is checked is what the kernel evaluates
+            errors = np.abs(np.cumsum(T_check * c, axis=1) - exact[:, None]).max(axis=0)  # per length
+            within = np.flatnonzero(errors <= TABLE_TOL)
+            if len(within):
+                pieces.append((a, b, c[: within[0] + 1]))
             elif half <= 0.5 * TABLE_MIN_WIDTH * (b0 - a0) or len(pieces) + len(todo) >= TABLE_PIECES:
                 return None
             else:
                 todo += [(mid, b), (a, mid)]  # left first
-        # pieces come out left to right within a stretch
-    pieces.sort(key=lambda p: p[0])
+    # (the pieces come out left to right: each stretch's left half first)
     knots_out = np.array([p[0] for p in pieces] + [pieces[-1][1]])
     offsets = np.concatenate(([0], np.cumsum([len(p[2]) for p in pieces])))
     return ScheduleTable(knots_out, offsets, np.concatenate([p[2] for p in pieces]))
@@ -230,7 +255,7 @@ def schedule_table(alpha: Callable[[np.ndarray], np.ndarray], lo: float, hi: flo
 
 def scheduled(A: np.ndarray, F: np.ndarray, Q: np.ndarray, segments: np.ndarray, h_max: np.ndarray,
               atol: np.ndarray, rtol: float, row_floor: float, table: ScheduleTable, P: np.ndarray,
-              max_steps: int = 100_000, avx2: Optional[bool] = None) -> tuple[np.ndarray, np.ndarray]:
+              max_steps: Optional[int] = None, avx2: Optional[bool] = None) -> tuple[np.ndarray, np.ndarray]:
     """The members' solutions ``(2, M, n, n)`` from their terminal values ``P`` (same shape), and
     each member's number of right-hand-side evaluations (M,). ``A`` (n, n); ``F``, ``Q``:
     both players' (2, n, n); ``segments``: (4, m, M) each segment's end, length and the range of
@@ -239,8 +264,9 @@ def scheduled(A: np.ndarray, F: np.ndarray, Q: np.ndarray, segments: np.ndarray,
     ``TAKEOVER_KERNEL_AVX2=0``), else the one for any x86-64; their sums round differently (the
     same numbers to the last few bits). Raises :class:`fmus.common.dop853.IntegrationError` as the
     Python integration does."""
-    from .dop853 import IntegrationError
+    from .dop853 import MAX_STEPS, IntegrationError
 
+    max_steps = MAX_STEPS if max_steps is None else max_steps
     lib = _load()
     if lib is None:
         raise RuntimeError(f"the compiled Riccati kernel is not loaded: {status()}")
@@ -254,11 +280,11 @@ def scheduled(A: np.ndarray, F: np.ndarray, Q: np.ndarray, segments: np.ndarray,
     if n > MAX_N:
         raise ValueError(f"the kernel integrates states of up to {MAX_N}, not {n}")
     out = np.array(P, dtype=float, order="C")
-    evals, failed = np.zeros(M, dtype=np.dtype(c_long)), c_int(-1)
+    evals = np.zeros(M, dtype=np.dtype(c_long))
     pd = lambda x: x.ctypes.data_as(POINTER(c_double))
     code = lib.tk_scheduled(n, M, m, *(pd(x) for x in arrays), float(rtol), float(row_floor), int(max_steps),
-                            len(table.knots) - 1, pd(table.knots), table.offsets.ctypes.data_as(POINTER(c_long)),
-                            pd(table.coeffs), pd(out), evals.ctypes.data_as(POINTER(c_long)), ctypes.byref(failed),
+                            table.pieces, len(table.coeffs), pd(table.knots),
+                            table.offsets.ctypes.data_as(POINTER(c_long)), pd(table.coeffs), pd(out), evals.ctypes.data_as(POINTER(c_long)),
                             threads(), int(avx2_wanted() if avx2 is None else avx2))
     COUNTS["calls"] += 1
     COUNTS["evals"] += int(evals.sum())

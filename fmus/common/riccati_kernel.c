@@ -60,7 +60,7 @@ static const double E5_[STAGES] = {
     -0.022355307863886294};
 
 /* what a member's integration ended with (kernel.py names them) */
-enum { TK_OK = 0, TK_DIVERGED = 1, TK_STEP_TOO_SMALL = 2, TK_TOO_MANY_STEPS = 3, TK_NO_MEMORY = 4 };
+enum { TK_OK = 0, TK_DIVERGED = 1, TK_STEP_TOO_SMALL = 2, TK_TOO_MANY_STEPS = 3, TK_NO_MEMORY = 4, TK_BAD_TABLE = 5 };
 
 typedef struct {
     int n;
@@ -355,15 +355,19 @@ static void *worker(void *arg) {
 
 /* All members, on up to `threads` threads (the calling one among them); each member is
  * integrated alone, so the numbers do not depend on the threads. Returns TK_OK, or the failure
- * of the first member that failed with that member in *failed.
+ * of the first member that failed.
  * seg: (4, m, M) ends, lengths, lows, highs; h_max: (m, M); atol: (2, M);
  * P: (2, M, n, n), terminal values in, solutions out; evals (M): each member's evaluations of the
  * right-hand side; avx2: 1 for the AVX2/FMA build where the processor has them (its sums are
  * rounded otherwise: the numbers differ in the last bits), 0 for the one for any x86-64. */
 EXPORT int tk_scheduled(int n, int M, int m, const double *A, const double *F, const double *Q,
                         const double *seg, const double *h_max, const double *atol, double rtol, double row_floor,
-                        long max_steps, int pieces, const double *knots, const long *offsets, const double *coeffs,
-                        double *P, long *evals, int *failed, int threads, int avx2) {
+                        long max_steps, int pieces, long n_coeffs, const double *knots, const long *offsets,
+                        const double *coeffs, double *P, long *evals, int threads, int avx2) {
+    /* the table as alpha_at reads it: increasing knots, each piece's coefficients, all of them */
+    if (pieces < 1 || offsets[0] != 0 || offsets[pieces] != n_coeffs) return TK_BAD_TABLE;
+    for (int i = 0; i < pieces; i++)
+        if (!(knots[i] < knots[i + 1]) || offsets[i] >= offsets[i + 1]) return TK_BAD_TABLE;
     int *status = malloc(sizeof(int) * (size_t)(M > 0 ? M : 1));
     if (!status) return TK_NO_MEMORY;
     Job job = {{n, A, F, Q, pieces, knots, offsets, coeffs}, M, m, seg, h_max, atol, rtol, row_floor,
@@ -382,7 +386,6 @@ EXPORT int tk_scheduled(int n, int M, int m, const double *A, const double *F, c
     for (int k = 0; k < M; k++)
         if (status[k] != TK_OK) {
             result = status[k];
-            *failed = k;
             break;
         }
     free(status);

@@ -220,11 +220,22 @@ def test_a_diverging_horizon_fails_as_in_python():
 
 
 def test_arrays_of_another_shape_are_refused():
+    """The call's arrays are checked against one problem's shapes (here 3 members, 2 segments)
+    before the kernel reads them, and a table the kernel would misread is refused by it too."""
     table = kernel.schedule_table(_sigmoid, 0.0, 4.0, (1.0, 3.0))
-    P = np.zeros((2, 3, 6, 6))
-    with pytest.raises(ValueError, match="shapes"):
-        kernel.scheduled(A, np.zeros((2, 6, 6)), np.zeros((2, 6, 6)), np.zeros((4, 2, 3)), np.ones((2, 2)),
-                         np.zeros((2, 3)), 1e-9, 1e-6, table, P)
+    good = dict(A=A, F=np.zeros((2, 6, 6)), Q=np.zeros((2, 6, 6)), segments=np.zeros((4, 2, 3)),
+                h_max=np.ones((2, 3)), atol=np.zeros((2, 3)), P=np.zeros((2, 3, 6, 6)))
+    for name, shape in (("segments", (4, 2, 2)), ("h_max", (2, 2)), ("atol", (3, 2)), ("P", (2, 3, 6, 5)),
+                        ("P", (2, 4, 6, 6)), ("F", (2, 6, 5)), ("Q", (1, 6, 6))):
+        bad = {**good, name: np.zeros(shape)}
+        with pytest.raises(ValueError, match="shapes"):
+            kernel.scheduled(bad["A"], bad["F"], bad["Q"], bad["segments"], bad["h_max"], bad["atol"], 1e-9, 1e-6,
+                             table, bad["P"])
+    from fmus.common.dop853 import IntegrationError
+    table.knots[1] = table.knots[0]  # changed behind the table's own check
+    with pytest.raises(IntegrationError, match="schedule table"):
+        kernel.scheduled(good["A"], good["F"], good["Q"], good["segments"], good["h_max"], good["atol"], 1e-9, 1e-6,
+                         table, good["P"])
 
 
 def test_python_only_and_the_switch_by_environment(tmp_path):
@@ -299,12 +310,32 @@ def test_threads_and_builds_give_the_same_numbers(monkeypatch):
 
 
 @pytest.mark.parametrize("name, value", [("TAKEOVER_KERNEL_THREADS", "0"), ("TAKEOVER_KERNEL_THREADS", "two"),
-                                         ("TAKEOVER_KERNEL_THREADS", "65"), ("TAKEOVER_KERNEL_AVX2", "yes")])
+                                         ("TAKEOVER_KERNEL_THREADS", "65"), ("TAKEOVER_KERNEL_AVX2", "yes"),
+                                         ("TAKEOVER_KERNEL", "pyhton")])
 def test_a_bad_setting_is_named(monkeypatch, name, value):
     """A setting of the kernel's environment that is not one: an error naming it and its value."""
     monkeypatch.setenv(name, value)
+    read = {"TAKEOVER_KERNEL_THREADS": kernel.threads, "TAKEOVER_KERNEL_AVX2": kernel.avx2_wanted,
+            "TAKEOVER_KERNEL": kernel._load}[name]
+    monkeypatch.setattr(kernel, "_state", {})  # read afresh (the loader reads its setting once)
     with pytest.raises(ValueError, match=f"{name} = {value!r}"):
-        kernel.threads() if "THREADS" in name else kernel.avx2_wanted()
+        read()
+
+
+def test_the_settings_default_and_their_ends(monkeypatch):
+    """Unset: the AVX2 build where there is one, the compiled kernel; 1 and 64 threads are
+    both accepted, and 'compiled' is the default said out loud."""
+    for name in ("TAKEOVER_KERNEL_AVX2", "TAKEOVER_KERNEL_THREADS"):
+        monkeypatch.delenv(name, raising=False)
+    assert kernel.avx2_wanted() is True
+    for value in ("1", "64"):
+        monkeypatch.setenv("TAKEOVER_KERNEL_THREADS", value)
+        assert kernel.threads() == int(value)
+    monkeypatch.setenv("TAKEOVER_KERNEL_AVX2", "0")
+    assert kernel.avx2_wanted() is False
+    monkeypatch.setenv("TAKEOVER_KERNEL", "compiled")
+    monkeypatch.setattr(kernel, "_state", {})
+    assert kernel.available()
 
 
 def test_full_authority_compiled_and_in_python():
@@ -318,3 +349,116 @@ def test_full_authority_compiled_and_in_python():
         for x, y in zip((*compiled.sizes, *compiled.gains, compiled.rate, *compiled.alone),
                         (*python.sizes, *python.gains, python.rate, *python.alone)):
             assert x == pytest.approx(y, rel=1e-6)
+
+
+def test_a_polynomial_schedule_is_held_by_its_own_coefficients():
+    """A cubic (the smoothstep 3u^2 - 2u^3 from 1 to 3 s) is one piece of 4 coefficients
+    between the breakpoints, and a constant before and after: the trailing coefficients of
+    rounding size are left out (each costs the kernel a term at every evaluation)."""
+    def smooth(s):
+        u = np.clip((np.asarray(s, float) - 1.0) / 2.0, 0.0, 1.0)
+        return 3 * u * u - 2 * u ** 3
+
+    table = kernel.schedule_table(smooth, 0.0, 4.0, (1.0, 3.0))
+    assert table.knots.tolist() == [0.0, 1.0, 3.0, 4.0]
+    assert np.diff(table.offsets).tolist() == [1, 4, 1]
+    s = np.linspace(1.0, 3.0, 1001)[1:-1]
+    assert np.abs(table(s) - smooth(s)).max() <= kernel.TABLE_TOL
+
+
+def test_a_schedule_that_looks_constant_at_the_nodes_is_not_taken_for_one():
+    """A schedule that is 0 at every one of the first piece's 32 nodes and 0.5 + 0.4 sin(s)
+    everywhere else: not a constant piece, whatever its nodes say (the check points between
+    them see the rest); the table holds the smooth part away from those 32 points."""
+    nodes = 1.0 + np.cos(np.pi * (np.arange(kernel.TABLE_NODES) + 0.5) / kernel.TABLE_NODES)  # on [0, 2]
+
+    def sneaky(s):
+        s = np.asarray(s, float)
+        return np.where(np.isin(s, nodes), 0.0, 0.5 + 0.4 * np.sin(s))
+
+    table = kernel.schedule_table(sneaky, 0.0, 2.0)
+    assert table is not None and len(table.knots) > 2
+    s = np.linspace(0.0, 2.0, 4001)
+    s = s[~np.isin(s, nodes)]
+    assert np.abs(table(s) - sneaky(s)).max() <= kernel.TABLE_TOL
+
+
+@pytest.mark.parametrize("width", [2.0, 2000.0])
+def test_an_undeclared_jump_is_refused(width):
+    """A jump the caller did not name as a breakpoint, on a stretch of 2 s and of 2000 s: the
+    pieces around it shrink to TABLE_MIN_WIDTH of the stretch and the table is refused (the
+    Python integration then runs), not built with pieces of zero width."""
+    jump = 0.65 * width
+    assert kernel.schedule_table(lambda s: (np.asarray(s, float) > jump).astype(float), 0.0, width) is None
+
+
+def test_the_table_at_and_beyond_its_ends():
+    """A breakpoint at an end of the range is not a piece of its own; beyond the range the table
+    holds its end values (as the kernel clamps); a range that is empty or reversed is refused."""
+    table = kernel.schedule_table(_sigmoid, 1.0, 3.0, (1.0, 2.0, 3.0))
+    assert table.knots.tolist() == [1.0, 2.0, 3.0]
+    assert table(0.0)[0] == table(1.0)[0] and table(9.0)[0] == table(3.0)[0]
+    assert table(3.0)[0] == pytest.approx(float(_sigmoid(3.0)), abs=kernel.TABLE_TOL)
+    assert kernel.schedule_table(_sigmoid, 3.0, 1.0) is None
+    assert kernel.schedule_table(_sigmoid, 1.0, np.inf) is None
+    for knots, offsets, coeffs in (([0.0, 0.0], [0, 1], [0.5]), ([0.0, 1.0], [0, 2], [0.5]),
+                                   ([0.0, 1.0, 2.0], [0, 1, 1], [0.5]), ([0.0, 1.0], [0, 1], [np.nan])):
+        with pytest.raises(ValueError, match="schedule table"):
+            kernel.ScheduleTable(knots, offsets, coeffs)
+
+
+def test_too_many_steps_is_named_as_in_python():
+    """A member that needs more steps than it may take: IntegrationError naming the limit."""
+    from fmus.common.dop853 import IntegrationError
+
+    a, k = _batch_call()
+    with pytest.raises(IntegrationError, match="needed more than 3 steps"):
+        kernel.scheduled(*a, **{**k, "max_steps": 3})
+
+
+def test_threads_by_default(monkeypatch):
+    """Without the setting: the processors this process may run on, at most DEFAULT_THREADS;
+    where there is no affinity (not Linux) the processors' count, 1 if unknown."""
+    import os as os_module
+
+    monkeypatch.delenv("TAKEOVER_KERNEL_THREADS", raising=False)
+    assert kernel.threads() == min(len(os_module.sched_getaffinity(0)), kernel.DEFAULT_THREADS)
+    monkeypatch.setattr(os_module, "sched_getaffinity", lambda pid: set(range(20)))
+    assert kernel.threads() == kernel.DEFAULT_THREADS
+    monkeypatch.delattr(os_module, "sched_getaffinity")
+    monkeypatch.setattr(os_module, "cpu_count", lambda: 3)
+    assert kernel.threads() == 3
+    monkeypatch.setattr(os_module, "cpu_count", lambda: None)
+    assert kernel.threads() == 1
+
+
+def _package_copy(root, libraries):
+    """A package ``pkg`` in ``root`` with kernel.py, its source and ``libraries`` (file name ->
+    bytes) beside them, as an FMU holds them."""
+    common = root / "pkg" / "common"
+    common.mkdir(parents=True)
+    for init in (root / "pkg" / "__init__.py", common / "__init__.py"):
+        init.write_text("")
+    for name in ("kernel.py", "riccati_kernel.c", "dop853.py"):
+        (common / name).write_bytes((kernel.SOURCE.parent / name).read_bytes())
+    for name, data in libraries.items():
+        (common / name).write_bytes(data)
+    code = "import pkg.common.kernel as k; print(k.available()); print(k.status())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root).stdout
+    return out.splitlines()
+
+
+def test_a_library_that_is_not_the_kernel_is_refused(tmp_path):
+    """Under the kernel's name: a file that is no library (OSError) or a library without its
+    functions (the master's tick: AttributeError). Not loaded, the Python integration runs, and
+    the status names the file and why."""
+    from takeover.engine import stepper
+
+    name = kernel.library_name()
+    cases = {"garbage": b"not a shared library", "another library": (stepper.NATIVE_OUT / stepper.library_name()).read_bytes()}
+    for i, (what, data) in enumerate(cases.items()):
+        loaded, how = _package_copy(tmp_path / str(i), {name: data})
+        assert loaded == "False", what
+        assert f"{tmp_path / str(i) / 'pkg' / 'common' / name} does not load" in how, (what, how)
+    loaded, how = _package_copy(tmp_path / "none", {})
+    assert loaded == "False" and f"no {name}" in how
