@@ -94,7 +94,7 @@ SESSIONS = {
     "riccati": (["fmus/common/riccati.py"], RICCATI_TESTS),
     "sampled": (["fmus/common/sampled.py"], SAMPLED_TESTS),
     "dop853": (["fmus/common/dop853.py"], DOP853_TESTS),
-    "gainmap": (["fmus/common/gainmap.py"], GAINMAP_TESTS),
+    "gainmap": (["fmus/common/gainmap.py", "fmus/common/chebyshev.py"], GAINMAP_TESTS),
     "kernel": (["fmus/common/kernel.py"], KERNEL_TESTS),
 }
 

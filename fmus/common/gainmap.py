@@ -21,6 +21,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
+from .chebyshev import coefficients as _cheb_coeffs, evaluate as _cheb_eval, points as _cheb_points
 from .errors import GameSolverError
 from .game import Continuation, Game
 from .riccati import FullAuthority, full_authority, solve_scheduled_batch, vectorised_schedule
@@ -47,28 +48,6 @@ BUILD_RTOL = 1e-10
 #: times that (< 4 for up to 81 first-kind nodes), so a map verified to :data:`MAP_TOL` on such
 #: solves is within about 1.4e-8 of the exact gain, inside the model's 1e-7 (docs/testing.md)
 SCHEDULE_RTOL = 1e-9
-
-
-def _cheb_points(m: int) -> np.ndarray:
-    """Chebyshev points of the first kind on [-1, 1], ascending (interior: no endpoint)."""
-    return -np.cos(np.pi * (np.arange(m) + 0.5) / m)
-
-
-def _cheb_coeffs(values: np.ndarray) -> np.ndarray:
-    """Coefficients ``c_k`` (k < m) of the interpolant through the first-kind points."""
-    m = len(values)
-    theta = np.pi * (np.arange(m) + 0.5) / m  # x_j = -cos(theta_j) = cos(pi - theta_j)
-    k = np.arange(m)[:, None]
-    T = np.cos(k * (np.pi - theta[None, :]))  # T_k(x_j)
-    c = (2.0 / m) * T @ values
-    c[0] *= 0.5
-    return c
-
-
-def _cheb_eval(c: np.ndarray, x) -> np.ndarray:
-    x = np.clip(np.asarray(x, dtype=float), -1.0, 1.0)
-    k = np.arange(len(c))
-    return np.cos(np.multiply.outer(np.arccos(x), k)) @ c
 
 
 def _level_points(m: int, n_check: int, count: Optional[int] = None):

@@ -16,11 +16,22 @@ carries the one it was built with. A library of other sources is never loaded (t
 the hash of the source beside this file). Without it, or with ``TAKEOVER_KERNEL=python``, the
 Python integration runs; :func:`status` says which.
 
+Settings (environment; a value that is not one is an error naming it):
+
+* ``TAKEOVER_KERNEL``: ``compiled`` (the default where the library is there) or ``python``;
+* ``TAKEOVER_KERNEL_THREADS``: the threads a call's members are shared among, 1 to 64 (default:
+  the processors this process may run on, at most 8; the numbers do not depend on it: each
+  member is integrated alone). A study that runs a process per processor may set 1;
+* ``TAKEOVER_KERNEL_AVX2``: ``0`` keeps the build for any x86-64 where the processor has AVX2
+  and FMA (default ``1``: that build, chosen by CPUID; its sums round otherwise, the numbers
+  agree to the last few bits).
+
 The schedule ``alpha(s)`` is a Python function; the kernel evaluates :func:`schedule_table`'s
 piecewise Chebyshev interpolant of it instead, built on the smooth stretches between the
 breakpoints and accepted only where it is within :data:`TABLE_TOL` of ``alpha`` at fresh points
 between its nodes (else the Python integration runs): ``alpha`` scales the weights, and a change
-of 1e-14 in it is far below the solves' tolerance (1e-9 to 1e-12, relative).
+of 1e-13 in it is below the solves' tolerance (1e-9 to 1e-12, relative) and about the rounding of
+the steepest transitions' own formulas (an exponential one over 0.1 s: 2e-14).
 """
 from __future__ import annotations
 
@@ -34,12 +45,14 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-__all__ = ["status", "available", "python_only", "threads", "schedule_table", "scheduled", "ScheduleTable", "TABLE_TOL",
-           "library_name", "SOURCE"]
+from . import chebyshev
+
+__all__ = ["status", "available", "python_only", "threads", "avx2_wanted", "schedule_table", "scheduled",
+           "ScheduleTable", "TABLE_TOL", "library_name", "SOURCE"]
 
 SOURCE = Path(__file__).with_name("riccati_kernel.c")
 #: the schedule table's largest error against alpha at its check points (alpha is in [0, 1])
-TABLE_TOL = 1e-14
+TABLE_TOL = 1e-13
 #: nodes per piece of the schedule table; the most pieces, and the narrowest (of its stretch)
 TABLE_NODES, TABLE_PIECES, TABLE_MIN_WIDTH = 32, 2048, 1e-9
 #: the largest state the kernel integrates (its work for the right-hand side is on the stack:
@@ -193,29 +206,17 @@ class ScheduleTable:
         return out
 
 
-def _nodes(m: int) -> np.ndarray:
-    return np.cos(np.pi * (np.arange(m) + 0.5) / m)
-
-
-def _fit(values: np.ndarray) -> np.ndarray:
-    m = len(values)
-    k = np.arange(m)[:, None]
-    c = (2.0 / m) * np.cos(k * np.pi * (np.arange(m) + 0.5) / m) @ values
-    c[0] *= 0.5
-    return c
-
-
 def schedule_table(alpha: Callable[[np.ndarray], np.ndarray], lo: float, hi: float,
                    breakpoints: Sequence[float] = ()) -> Optional[ScheduleTable]:
     """A piecewise Chebyshev interpolant of ``alpha`` on ``[lo, hi]``, pieces never across a
-    breakpoint, each within :data:`TABLE_TOL` of ``alpha`` at the points between its nodes and
-    at its ends; None where that takes more than :data:`TABLE_PIECES` pieces or pieces narrower
+    breakpoint, each within half :data:`TABLE_TOL` of ``alpha`` at the points between its nodes
+    and at its ends; None where that takes more than :data:`TABLE_PIECES` pieces or pieces narrower
     than :data:`TABLE_MIN_WIDTH` of their stretch (or ``alpha`` is not finite)."""
     if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):
         return None
     knots = [lo, *sorted(b for b in set(breakpoints) if lo < b < hi), hi]
     m = TABLE_NODES
-    u = _nodes(m)
+    u = chebyshev.points(m)
     # the check points: halfway (in angle) between neighbouring nodes, and both ends
     check = np.concatenate(([1.0], np.cos(np.pi * np.arange(1, m) / m), [-1.0]))
     T_check = np.cos(np.outer(np.arccos(check), np.arange(m)))
@@ -235,12 +236,12 @@ def schedule_table(alpha: Callable[[np.ndarray], np.ndarray], lo: float, hi: flo
             if least == most:  # constant: exactly (a player alone stays alone)
                 pieces.append((a, b, np.array([least])))
                 continue
-            c = _fit(values)
-            # the fewest leading coefficients within the tolerance at the check points: those of
-            # rounding size are left out (each costs the kernel a term at every evaluation), and
-            # what is checked is what the kernel evaluates
+            c = chebyshev.coefficients(values)
+            # the fewest leading coefficients within half the tolerance at the check points (the
+            # other half for the times between them): those of rounding size are left out (each
+            # costs the kernel a term at every evaluation), and what is checked is what it evaluates
             errors = np.abs(np.cumsum(T_check * c, axis=1) - exact[:, None]).max(axis=0)  # per length
-            within = np.flatnonzero(errors <= TABLE_TOL)
+            within = np.flatnonzero(errors <= 0.5 * TABLE_TOL)
             if len(within):
                 pieces.append((a, b, c[: within[0] + 1]))
             elif half <= 0.5 * TABLE_MIN_WIDTH * (b0 - a0) or len(pieces) + len(todo) >= TABLE_PIECES:

@@ -161,11 +161,12 @@ def test_vehicle_game_against_solve_ivp():
 
 
 @pytest.mark.parametrize("strategy", [s for s in STRATEGIES if is_schedulable(s)])
-def test_schedule_table_is_the_transition_to_1e_14(strategy):
-    """Each schedulable transition (steep and gentle, short and long): the table within
-    TABLE_TOL (1e-14) of ``alpha_array`` on 20 001 points, the breakpoints among its knots, and
+def test_schedule_table_is_the_transition_to_its_tolerance(strategy):
+    """Each schedulable transition (steep and gentle, short and long, the steepest of the
+    documented ranges: k = 30 over 0.1 s, whose formulas round at 2e-14): the table within
+    TABLE_TOL (1e-13) of ``alpha_array`` on 20 001 points, the breakpoints among its knots, and
     exactly 0 and 1 where alpha is (a player alone stays exactly alone: its P is exactly 0)."""
-    for k, (t_S, t_E) in ((0.5, (1.0, 1.3)), (30.0, (0.0, 4.0)), (3.0, (2.0, 7.5))):
+    for k, (t_S, t_E) in ((0.5, (1.0, 1.3)), (30.0, (0.0, 4.0)), (3.0, (2.0, 7.5)), (30.0, (1.0, 1.1))):
         tr = TransitionParams(strategy=strategy, t_S=t_S, t_E=t_E, k=k, lam=3.0)
         alpha = lambda s: alpha_array(tr, s)
         bps = (t_S, t_E)
@@ -439,7 +440,7 @@ def _package_copy(root, libraries):
     common.mkdir(parents=True)
     for init in (root / "pkg" / "__init__.py", common / "__init__.py"):
         init.write_text("")
-    for name in ("kernel.py", "riccati_kernel.c", "dop853.py"):
+    for name in ("kernel.py", "riccati_kernel.c", "dop853.py", "chebyshev.py"):
         (common / name).write_bytes((kernel.SOURCE.parent / name).read_bytes())
     for name, data in libraries.items():
         (common / name).write_bytes(data)
