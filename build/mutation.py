@@ -5,7 +5,7 @@ cosmic-ray mutates the files in place, so the run works on a copy of the tree in
 give the system's start values): an interrupted run never leaves a mutant in the sources.
 Every mutant runs a bounded set of fast tests with ``TAKEOVER_TEST_CORES_ONLY=1`` (tests that
 need FMUs built from the mutated sources are skipped; the in-process Algorithm 1 is compared
-with the independent reference instead), and but for the kernel's session with
+with the independent reference instead); the sessions over riccati.py and dop853.py with
 ``TAKEOVER_KERNEL=python`` (:func:`kernel_setting`). Results: ``.mutation/<name>.sqlite`` and the report
 ``.mutation/<name>.txt`` (the surviving mutants with their diffs), and the score on stdout.
 
@@ -167,10 +167,11 @@ def serve() -> None:
 
 
 def kernel_setting(name: str) -> dict:
-    """The tests of a session mutating Python integrate in Python (``TAKEOVER_KERNEL=python``):
-    build/out holds the compiled kernel, which would otherwise integrate the scheduled horizon
-    in place of the mutated riccati.py and dop853.py; the kernel's session runs it."""
-    return {} if name == "kernel" else {"TAKEOVER_KERNEL": "python"}
+    """The sessions over the Python integration (riccati.py, dop853.py) integrate in Python
+    (``TAKEOVER_KERNEL=python``): build/out holds the compiled kernel, which would otherwise
+    integrate the scheduled horizon in place of the mutated code. The others run the kernel
+    (the gain maps' session builds its maps 5-10 times faster with it)."""
+    return {"TAKEOVER_KERNEL": "python"} if name in ("riccati", "dop853") else {}
 
 
 @contextlib.contextmanager
