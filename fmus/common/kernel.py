@@ -79,8 +79,8 @@ def _candidates() -> list[Path]:
 
 
 _state: dict = {}
-#: the kernel's calls and right-hand-side evaluations (all members) in this process (benchmarks)
-COUNTS = {"calls": 0, "evals": 0}
+#: the kernel's right-hand-side evaluations (all members) in this process (benchmarks)
+COUNTS = {"evals": 0}
 
 
 def _open(path: Path):
@@ -287,7 +287,6 @@ def scheduled(A: np.ndarray, F: np.ndarray, Q: np.ndarray, segments: np.ndarray,
                             table.pieces, len(table.coeffs), pd(table.knots),
                             table.offsets.ctypes.data_as(POINTER(c_long)), pd(table.coeffs), pd(out), evals.ctypes.data_as(POINTER(c_long)),
                             threads(), int(avx2_wanted() if avx2 is None else avx2))
-    COUNTS["calls"] += 1
     COUNTS["evals"] += int(evals.sum())
     if code:
         raise IntegrationError(FAILURES.get(code, f"failed (code {code})").format(max_steps=max_steps))

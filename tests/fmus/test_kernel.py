@@ -227,12 +227,23 @@ def test_arrays_of_another_shape_are_refused():
     good = dict(A=A, F=np.zeros((2, 6, 6)), Q=np.zeros((2, 6, 6)), segments=np.zeros((4, 2, 3)),
                 h_max=np.ones((2, 3)), atol=np.zeros((2, 3)), P=np.zeros((2, 3, 6, 6)))
     for name, shape in (("segments", (4, 2, 2)), ("h_max", (2, 2)), ("atol", (3, 2)), ("P", (2, 3, 6, 5)),
-                        ("P", (2, 4, 6, 6)), ("F", (2, 6, 5)), ("Q", (1, 6, 6))):
+                        ("P", (2, 4, 6, 6)), ("P", (3, 3, 6, 6)), ("P", (2, 3, 7, 6)), ("F", (2, 6, 5)),
+                        ("Q", (1, 6, 6))):
         bad = {**good, name: np.zeros(shape)}
         with pytest.raises(ValueError, match="shapes"):
             kernel.scheduled(bad["A"], bad["F"], bad["Q"], bad["segments"], bad["h_max"], bad["atol"], 1e-9, 1e-6,
                              table, bad["P"])
     from fmus.common.dop853 import IntegrationError
+    for n in (kernel.MAX_N, kernel.MAX_N + 1):  # the largest state it integrates, and one more
+        eye, one = np.eye(n), np.ones((1, 1))
+        args = (-eye, np.stack((eye, eye)), np.stack((eye, eye)), np.array([1e-3, 1e-3, 1e-9, 1e-3 - 1e-9]).reshape(4, 1, 1),
+                np.full((1, 1), np.inf), np.full((2, 1), 1e-12), 1e-9, 1e-6, table, np.zeros((2, 1, n, n)))
+        if n <= kernel.MAX_N:
+            P, evals = kernel.scheduled(*args)  # P' = -2P - 2P^2 + c_i I from 0: P ~ c_i t after 1 ms
+            assert np.all(np.isfinite(P)) and P[0, 0, 0, 0] > 0 and evals[0] > 0
+        else:
+            with pytest.raises(ValueError, match=f"up to {kernel.MAX_N}, not {n}"):
+                kernel.scheduled(*args)
     table.knots[1] = table.knots[0]  # changed behind the table's own check
     with pytest.raises(IntegrationError, match="schedule table"):
         kernel.scheduled(good["A"], good["F"], good["Q"], good["segments"], good["h_max"], good["atol"], 1e-9, 1e-6,
@@ -384,6 +395,22 @@ def test_a_schedule_that_looks_constant_at_the_nodes_is_not_taken_for_one():
     assert np.abs(table(s) - sneaky(s)).max() <= kernel.TABLE_TOL
 
 
+def test_a_narrow_feature_between_the_nodes_is_seen():
+    """A bump 1e-4 s wide on top of a smooth schedule, centred between two nodes of the first
+    piece where no node sees it: the check points between the nodes see it, and the table holds
+    it (pieces split around it) to its tolerance, at the bump's centre too."""
+    m = kernel.TABLE_NODES
+    between = 1.0 + np.cos(np.pi * (m // 2) / m)  # a check point of the piece [0, 2], between two nodes
+
+    def bumped(s):
+        s = np.asarray(s, float)
+        return 0.5 + 0.4 * np.sin(s) + 1e-3 * np.exp(-((s - between) / 1e-4) ** 2)
+
+    table = kernel.schedule_table(bumped, 0.0, 2.0)
+    s = np.concatenate((np.linspace(0.0, 2.0, 4001), between + np.linspace(-3e-4, 3e-4, 61)))
+    assert np.abs(table(s) - bumped(s)).max() <= kernel.TABLE_TOL
+
+
 @pytest.mark.parametrize("width", [2.0, 2000.0])
 def test_an_undeclared_jump_is_refused(width):
     """A jump the caller did not name as a breakpoint, on a stretch of 2 s and of 2000 s: the
@@ -403,7 +430,9 @@ def test_the_table_at_and_beyond_its_ends():
     assert kernel.schedule_table(_sigmoid, 3.0, 1.0) is None
     assert kernel.schedule_table(_sigmoid, 1.0, np.inf) is None
     for knots, offsets, coeffs in (([0.0, 0.0], [0, 1], [0.5]), ([0.0, 1.0], [0, 2], [0.5]),
-                                   ([0.0, 1.0, 2.0], [0, 1, 1], [0.5]), ([0.0, 1.0], [0, 1], [np.nan])):
+                                   ([0.0, 1.0, 2.0], [0, 1, 1], [0.5]), ([0.0, 1.0], [0, 1], [np.nan]),
+                                   ([1.0, 0.0], [0, 1], [0.5]), ([0.0, 1.0], [0, 1, 2], [0.5, 0.5]),
+                                   ([[0.0, 1.0]], [[0, 1]], [0.5]), ([0.0, 1.0], [-1, 0], [])):
         with pytest.raises(ValueError, match="schedule table"):
             kernel.ScheduleTable(knots, offsets, coeffs)
 
@@ -463,3 +492,9 @@ def test_a_library_that_is_not_the_kernel_is_refused(tmp_path):
         assert f"{tmp_path / str(i) / 'pkg' / 'common' / name} does not load" in how, (what, how)
     loaded, how = _package_copy(tmp_path / "none", {})
     assert loaded == "False" and f"no {name}" in how
+    # the first that loads: an FMU's own beside its kernel.py, before one in build/out/native above it
+    good = (stepper.NATIVE_OUT / name).read_bytes()
+    (tmp_path / "both" / "build" / "out" / "native").mkdir(parents=True)
+    (tmp_path / "both" / "build" / "out" / "native" / name).write_bytes(good)
+    loaded, how = _package_copy(tmp_path / "both", {name: good})
+    assert loaded == "True" and f"compiled ({tmp_path / 'both' / 'pkg' / 'common' / name})" in how, how
