@@ -428,11 +428,16 @@ def test_the_table_at_and_beyond_its_ends():
     assert table(0.0)[0] == table(1.0)[0] and table(9.0)[0] == table(3.0)[0]
     assert table(3.0)[0] == pytest.approx(float(_sigmoid(3.0)), abs=kernel.TABLE_TOL)
     assert kernel.schedule_table(_sigmoid, 3.0, 1.0) is None
+    # a constant exactly (0.003: the interpolant's mean of its 32 values rounds to another number)
+    shared = kernel.schedule_table(lambda s: np.full(np.shape(s), 0.003), 0.0, 5.0)
+    assert np.diff(shared.offsets).tolist() == [1] and np.all(shared(np.linspace(0.0, 5.0, 101)) == 0.003)
     assert kernel.schedule_table(_sigmoid, 1.0, np.inf) is None
     for knots, offsets, coeffs in (([0.0, 0.0], [0, 1], [0.5]), ([0.0, 1.0], [0, 2], [0.5]),
                                    ([0.0, 1.0, 2.0], [0, 1, 1], [0.5]), ([0.0, 1.0], [0, 1], [np.nan]),
                                    ([1.0, 0.0], [0, 1], [0.5]), ([0.0, 1.0], [0, 1, 2], [0.5, 0.5]),
-                                   ([[0.0, 1.0]], [[0, 1]], [0.5]), ([0.0, 1.0], [-1, 0], [])):
+                                   ([[0.0, 1.0]], [[0, 1]], [0.5]), ([0.0, 1.0], [-1, 0], []), (0.0, 0, [0.5]),
+                                   ([0.0, 1.0], [1, 2], [0.5, 0.5]), ([0.0, 1.0], [0, 1], [0.5, 0.5]),
+                                   ([0.0, 1.0, 2.0], [0, 1], [0.5]), ([0.0, 1.0, 2.0], [0, 2, 1], [0.5])):
         with pytest.raises(ValueError, match="schedule table"):
             kernel.ScheduleTable(knots, offsets, coeffs)
 
@@ -492,6 +497,11 @@ def test_a_library_that_is_not_the_kernel_is_refused(tmp_path):
         assert f"{tmp_path / str(i) / 'pkg' / 'common' / name} does not load" in how, (what, how)
     loaded, how = _package_copy(tmp_path / "none", {})
     assert loaded == "False" and f"no {name}" in how
+    # one that does not load is passed over for the next
+    (tmp_path / "next" / "build" / "out" / "native").mkdir(parents=True)
+    (tmp_path / "next" / "build" / "out" / "native" / name).write_bytes((stepper.NATIVE_OUT / name).read_bytes())
+    loaded, how = _package_copy(tmp_path / "next", {name: b"not a shared library"})
+    assert loaded == "True" and f"compiled ({tmp_path / 'next' / 'build' / 'out' / 'native' / name})" in how, how
     # the first that loads: an FMU's own beside its kernel.py, before one in build/out/native above it
     good = (stepper.NATIVE_OUT / name).read_bytes()
     (tmp_path / "both" / "build" / "out" / "native").mkdir(parents=True)
