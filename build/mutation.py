@@ -247,16 +247,33 @@ def report(name: str) -> None:
           f"(killed / (killed + survived)); report {WORK / (name + '.txt')}")
 
 
-def restore(name: str) -> None:
-    """The mutated modules of the copy as they are in the work tree (unchanged since the run's start)."""
+def snapshot(name: str) -> Path:
+    """Where a session keeps its modules as they were when it started (``.mutation/<name>-sources``):
+    its mutants are positions in those files, so a later change to them does not move them."""
+    return WORK / f"{name}-sources"
+
+
+def keep_sources(name: str) -> None:
+    """The session's modules, as the copy holds them at its start, into :func:`snapshot`."""
+    if snapshot(name).exists():
+        shutil.rmtree(snapshot(name))
     for module in SESSIONS[name][0]:
-        shutil.copy2(ROOT / module, TREE / module)
+        (snapshot(name) / module).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(TREE / module, snapshot(name) / module)
+
+
+def restore(name: str) -> None:
+    """The mutated modules of the copy as they were at the session's start (:func:`snapshot`;
+    a session from before snapshots: as they are in the work tree)."""
+    for module in SESSIONS[name][0]:
+        kept = snapshot(name) / module
+        shutil.copy2(kept if kept.is_file() else ROOT / module, TREE / module)
 
 
 def rerun(name: str, cr: str, env: dict) -> None:
     """The session's surviving mutants again, with the current tests/ copied into the tree
     (``cosmic-ray mutate-and-test`` one by one; the session itself is left as it was): the
-    score after the new tests, over the same mutants."""
+    score after the new tests, over the same mutants of the same sources (:func:`restore`)."""
     shutil.rmtree(TREE / "tests")
     shutil.copytree(ROOT / "tests", TREE / "tests", ignore=shutil.ignore_patterns("__pycache__"))
     restore(name)  # an interrupted run may have left a mutant in the copy
@@ -272,7 +289,7 @@ def rerun(name: str, cr: str, env: dict) -> None:
     for module, operator, occurrence, row, diff in survivors:
         out = subprocess.run([cr, "mutate-and-test", module, operator, str(occurrence), test_command],
                              cwd=TREE, env=env, capture_output=True, text=True)
-        outcome = json.loads(out.stdout or "{}").get("test_outcome", "?")
+        outcome = json.loads(out.stdout or "{}").get("test_outcome") or "error"  # e.g. not applicable
         still += outcome == "survived"
         change = " ".join(l.strip() for l in (diff or "").splitlines()
                           if l.startswith(("+", "-")) and not l.startswith(("+++", "---")))
@@ -346,6 +363,7 @@ def main(argv=None) -> int:
             subprocess.run([cr, "exec", str(config(name)), str(session)], cwd=TREE, env=env, check=True)
     elif not args.report_only:
         copy_tree()
+        keep_sources(name)
         cfg = config(name)
         session.unlink(missing_ok=True)
         subprocess.run([cr, "init", str(cfg), str(session)], cwd=TREE, env=env, check=True)

@@ -207,17 +207,20 @@ def test_an_untabled_schedule_is_integrated_in_python(monkeypatch):
         assert rel(c, p) < 1e-11
 
 
-def test_a_diverging_horizon_fails_as_in_python():
-    """A horizon whose solution escapes to infinity (negative weights, a finite escape time
-    inside it): the same GameSolverError, naming the cause, compiled and in Python."""
-    Q = -50.0 * np.eye(6)
-    args = (A, B, B, Q, Q, 0.01, 0.01, np.array([0.0]), 3.0, _sigmoid, (1.0, 3.0))
-    with pytest.raises(GameSolverError) as compiled:
-        solve_scheduled_batch(*args, rtol=1e-9, full=ric.full_authority(A, B, B, np.eye(6), np.eye(6), 0.01, 0.01, 3.0))
+@pytest.mark.parametrize("Q, S, cause", [(-50.0, 0.0, "step size too small"), (1.0, 1e200, "diverged (non-finite")])
+def test_a_diverging_horizon_fails_as_in_python(Q, S, cause):
+    """A horizon whose solution escapes to infinity (negative weights: a finite escape time
+    inside it, the steps shrink to nothing) or overflows at once (a terminal weight of 1e200):
+    the same GameSolverError, naming the cause, compiled and in Python."""
+    Q, S = Q * np.eye(6), S * np.eye(6)
+    args = (A, B, B, Q, Q, 0.01, 0.01, np.array([0.0]), 3.0, _sigmoid, (1.0, 3.0), S, S)
+    full = ric.full_authority(A, B, B, np.eye(6), np.eye(6), 0.01, 0.01, 3.0)
+    with np.errstate(all="ignore"), pytest.raises(GameSolverError) as compiled:
+        solve_scheduled_batch(*args, rtol=1e-9, full=full)
     with kernel.python_only(), np.errstate(all="ignore"), pytest.raises(GameSolverError) as python:
-        solve_scheduled_batch(*args, rtol=1e-9, full=ric.full_authority(A, B, B, np.eye(6), np.eye(6), 0.01, 0.01, 3.0))
+        solve_scheduled_batch(*args, rtol=1e-9, full=full)
     assert str(compiled.value) == str(python.value)
-    assert "the coupled Riccati integration" in str(compiled.value)
+    assert str(compiled.value).startswith(f"the coupled Riccati integration {'failed: ' if 'step' in cause else ''}{cause}")
 
 
 def test_arrays_of_another_shape_are_refused():
@@ -345,6 +348,8 @@ def test_the_settings_default_and_their_ends(monkeypatch):
         assert kernel.threads() == int(value)
     monkeypatch.setenv("TAKEOVER_KERNEL_AVX2", "0")
     assert kernel.avx2_wanted() is False
+    monkeypatch.setenv("TAKEOVER_KERNEL_AVX2", "1")
+    assert kernel.avx2_wanted() is True
     monkeypatch.setenv("TAKEOVER_KERNEL", "compiled")
     monkeypatch.setattr(kernel, "_state", {})
     assert kernel.available()
@@ -395,6 +400,19 @@ def test_a_schedule_that_looks_constant_at_the_nodes_is_not_taken_for_one():
     assert np.abs(table(s) - sneaky(s)).max() <= kernel.TABLE_TOL
 
 
+def test_a_schedule_not_finite_where_the_table_looks_is_refused():
+    """NaN at one time between the first piece's nodes (a check point), finite everywhere else:
+    refused (the Python integration then runs, and reports what the schedule gives it)."""
+    m = kernel.TABLE_NODES
+    between = 1.0 + np.cos(np.pi * (m // 2) / m)
+
+    def holed(s):
+        s = np.asarray(s, float)
+        return np.where(s == between, np.nan, 0.5 + 0.4 * np.sin(s))
+
+    assert kernel.schedule_table(holed, 0.0, 2.0) is None
+
+
 def test_a_narrow_feature_between_the_nodes_is_seen():
     """A bump 1e-4 s wide on top of a smooth schedule, centred between two nodes of the first
     piece where no node sees it: the check points between the nodes see it, and the table holds
@@ -437,7 +455,8 @@ def test_the_table_at_and_beyond_its_ends():
                                    ([1.0, 0.0], [0, 1], [0.5]), ([0.0, 1.0], [0, 1, 2], [0.5, 0.5]),
                                    ([[0.0, 1.0]], [[0, 1]], [0.5]), ([0.0, 1.0], [-1, 0], []), (0.0, 0, [0.5]),
                                    ([0.0, 1.0], [1, 2], [0.5, 0.5]), ([0.0, 1.0], [0, 1], [0.5, 0.5]),
-                                   ([0.0, 1.0, 2.0], [0, 1], [0.5]), ([0.0, 1.0, 2.0], [0, 2, 1], [0.5])):
+                                   ([0.0, 1.0, 2.0], [0, 1], [0.5]), ([0.0, 1.0, 2.0], [0, 2, 1], [0.5]),
+                                   ([0.0], [0], [])):
         with pytest.raises(ValueError, match="schedule table"):
             kernel.ScheduleTable(knots, offsets, coeffs)
 
