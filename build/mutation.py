@@ -77,15 +77,14 @@ SAMPLED_TESTS = ["tests/fmus/test_sampled.py", "tests/fmus/test_vehicle.py"]
 #: independent reference's runs)
 DOP853_TESTS = ["tests/fmus/test_dop853.py"] + RICCATI_TESTS[:4]
 #: the gain maps: the interpolation's against numpy's (0.8 s), their own (against solve_ivp and
-#: scipy's CARE), then the players' (without
-#: the infinite game that has no solution at alpha = 0, whose map takes 20 s to refine that end
-#: down to exact pieces): 5 s in all. Bounded: not the in-process Algorithm 1 of FAST_TESTS, which
+#: scipy's CARE), then the players' (without the infinite game that has no solution at alpha = 0,
+#: whose map takes 20 s to refine that end down to exact pieces): 5 s in all. Bounded: not the in-process Algorithm 1 of FAST_TESTS, which
 #: plays the default game, whose map test_gainmap.py checks against solve_ivp. Still about two
 #: hours for the 902 mutants on the shared machine (a map is built afresh in nearly every test;
 #: docs/testing.md). A test is stopped after 30 s (pytest-timeout: a mutant that keeps refining a
 #: map fails, instead of running to cosmic-ray's 300 s)
-GAINMAP_TESTS = ["--timeout=30", "tests/fmus/test_chebyshev.py", "tests/fmus/test_gainmap.py", "tests/fmus/test_player_core.py", "--deselect",
-                 "tests/fmus/test_player_core.py::test_infinite_game_without_a_solution_at_alpha_0_names_the_adas_weights"]
+GAINMAP_TESTS = ["--timeout=30", "tests/fmus/test_chebyshev.py", "tests/fmus/test_gainmap.py",
+                 "tests/fmus/test_player_core.py", "--deselect", "tests/fmus/test_player_core.py::test_infinite_game_without_a_solution_at_alpha_0_names_the_adas_weights"]
 #: the compiled kernel's Python side (its schedule table, the call, its settings): its own tests
 #: (against the Python integration and solve_ivp; the FMU's copy skips), then the scheduled map's
 #: (1.5 s and 5 s; the C source itself is not mutated: cosmic-ray mutates Python)
