@@ -17,7 +17,8 @@ algebraic Riccati equations) with ``A - F_A P_A - F_D P_D`` Hurwitz (docs/model.
 * :func:`solve_infinite` - the stabilising feedback Nash solution of the coupled AREs
   (Newton's method on both equations), :class:`GameSolverError` when there is none.
 * :func:`solve_scheduled` - a horizon whose weights follow a known schedule ``alpha(s)``;
-  :func:`solve_scheduled_batch` - many horizon starts at once.
+  :func:`solve_scheduled_batch` - many horizon starts at once, integrated by the compiled
+  kernel where it is there (:mod:`fmus.common.kernel`: the same integration in C), else here.
 
 The takeover's game (authority scaling) is :class:`fmus.common.game.Game`; the fast
 interpolated gains are :mod:`fmus.common.gainmap`.
@@ -202,8 +203,23 @@ def _integrate(A, F_A, F_D, Q, q_of, P_A0, P_D0, span, w_A, w_D, rtol, atol, bre
                 y = dop853(lambda tau, y, seg=seg: fun(tau, y, every, seg), a, b, y, rtol, atol,
                            groups=2 * N, rows=n, row_floor=ROW_FLOOR)
     except IntegrationError as e:
-        raise GameSolverError(f"the coupled Riccati integration {e}") from None
+        raise _failed(e) from None
     P = y.reshape(2, N, n, n)
+    return P[0], P[1]
+
+
+def _failed(e: IntegrationError) -> GameSolverError:
+    """An integration's failure as the solvers report it."""
+    return GameSolverError(f"the coupled Riccati integration {e}")
+
+
+def _compiled(*args):
+    """``(P_A, P_D)`` of :func:`fmus.common.kernel.scheduled` (its arguments), its failure the
+    Python integration's GameSolverError."""
+    try:
+        P, _ = kernel.scheduled(*args)
+    except IntegrationError as e:
+        raise _failed(e) from None
     return P[0], P[1]
 
 
@@ -297,18 +313,15 @@ def full_authority(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, T, S_A_max=None, S_D
     zero = np.zeros((n, n))
     atol = 1e-9 * max(np.abs(QA).max(), np.abs(QD).max(), 1e-300)
     if kernel.available() and n <= kernel.MAX_N:
-        # compiled: member 0 the ADAS alone (alpha 0), member 1 the driver alone (alpha 1)
+        # compiled, two members of one call: the ADAS alone over [0, T] of a schedule that is 0
+        # there, the driver alone over [2 T, 3 T], where it is 1
         T = float(T)
-        ends = np.array([T, 3.0 * T])  # their horizons [0, T] and [2 T, 3 T] of one constant-wise schedule
+        ends = np.array([T, 3.0 * T])
         segments = np.stack((ends, [T, T], ends - T + 8 * np.spacing(3 * T), ends - 8 * np.spacing(3 * T)))[:, None]
         table = kernel.ScheduleTable([0.0, T, 3.0 * T], [0, 1, 2], [0.0, 1.0])
-        try:
-            P, _ = kernel.scheduled(A, np.stack((F_A, F_D)), np.stack((QA, QD)), segments, np.full((1, 2), np.inf),
-                                    np.full((2, 2), atol), 1e-6, ROW_FLOOR, table,
-                                    np.stack((np.stack((SA, zero)), np.stack((zero, SD)))))
-        except IntegrationError as e:
-            raise GameSolverError(f"the coupled Riccati integration {e}") from None
-        P_A, P_D = P[0], P[1]
+        P_A, P_D = _compiled(A, np.stack((F_A, F_D)), np.stack((QA, QD)), segments, np.full((1, 2), np.inf),
+                             np.full((2, 2), atol), 1e-6, ROW_FLOOR, table,
+                             np.stack((np.stack((SA, zero)), np.stack((zero, SD)))))
     else:  # in one batch of both
         P_A, P_D = _integrate(A, F_A, F_D, np.array([[QA, zero], [zero, QD]]), None, np.array([SA, zero]),
                               np.array([zero, SD]), (0.0, float(T)), 1.0, 1.0, 1e-6, atol)
@@ -364,7 +377,8 @@ def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha,
     measure), instead of to ``rtol * 1e-3`` absolute; 0 (default): the reference accuracy.
 
     Each member is integrated with step sizes of its own (``members`` of
-    :func:`fmus.common.dop853.dop853`), kept below :data:`STIFF_LIMIT` over the rate of the
+    :func:`fmus.common.dop853.dop853`, or the same in the compiled kernel, :mod:`fmus.common.kernel`,
+    where it is loaded and the schedule fits its table), kept below :data:`STIFF_LIMIT` over the rate of the
     equations' fastest mode. ``full``: those players' sizes and that rate (:func:`full_authority`)
     if known, else solved here. ``after``: alpha after the last breakpoint if the schedule is
     constant there (the caller's promise; None: not known). Where it is 1 (0) the ADAS's
@@ -421,13 +435,10 @@ def solve_scheduled_batch(A, B_A, B_D, Q_A_max, Q_D_max, R_A, R_D, ts, T, alpha,
     if kernel.available() and n <= kernel.MAX_N:  # the same integration compiled (fmus/common/kernel.py)
         table = kernel.schedule_table(alpha, float(ts.min()), float(ts.max() + T), bps)
         if table is not None:
-            try:
-                P, _ = kernel.scheduled(A, np.stack((F_A * c_A, F_D * c_D)), Q[:, 0], segments, h_max,
-                                        np.broadcast_to(atol, (2 * N,)).reshape(2, N), rtol, ROW_FLOOR, table,
-                                        np.stack((_sym(P_A0), _sym(P_D0))))
-            except IntegrationError as e:
-                raise GameSolverError(f"the coupled Riccati integration {e}") from None
-            return P[0] * c_A, P[1] * c_D
+            P_A, P_D = _compiled(A, np.stack((F_A * c_A, F_D * c_D)), Q[:, 0], segments, h_max,
+                                 np.broadcast_to(atol, (2 * N,)).reshape(2, N), rtol, ROW_FLOOR, table,
+                                 np.stack((_sym(P_A0), _sym(P_D0))))
+            return P_A * c_A, P_D * c_D
     P_A, P_D = _integrate(A, F_A * c_A, F_D * c_D, Q, q_of, P_A0, P_D0, (0.0, float(m)), 1.0, 1.0,
                           rtol, atol, breaks=range(1, m), own_steps=True, h_max=h_max)
     return P_A * c_A, P_D * c_D
