@@ -204,7 +204,7 @@ INLINE void member_rhs(const Problem *p, const Segment *g, int j, double sigma, 
 
 /* one member from sigma = 0 to m; y: its (2, n, n) terminal values in, solution out */
 INLINE int member_body(const Problem *p, int m, const Segment *seg, const double *h_max, const double atol[2],
-                  double rtol, double row_floor, long max_steps, double *y, double *work, long *evals) {
+                       double rtol, double row_floor, long max_steps, double *y, double *work, long *evals) {
     const int n = p->n, dim = 2 * n * n;
     double *K = work, *ynew = K + STAGES * dim, *ys = ynew + dim, *S8 = ys + dim, *S5 = S8 + dim,
            *S3 = S5 + dim, *rowmax = S3 + dim, *sc = rowmax + 2 * n, *f = K;
