@@ -294,13 +294,16 @@ def cache_put(cache: "collections.OrderedDict", key, value, size: int = _GAIN_MA
 
 
 def source_digest(*names: str) -> bytes:
-    """A digest of the source of these modules of this package (``"riccati"`` ...): part of a
-    process cache's key, so that what another version of that code made is never reused."""
-    return hashlib.sha256(b"".join((Path(__file__).parent / f"{name}.py").read_bytes() for name in names)).digest()
+    """A digest of the source of these modules of this package (``"riccati"`` ...; a name with a
+    suffix is that file, e.g. ``"riccati_kernel.c"``): part of a process cache's key, so that
+    what another version of that code made is never reused."""
+    here = Path(__file__).parent
+    return hashlib.sha256(b"".join((here / (name if "." in name else f"{name}.py")).read_bytes()
+                                   for name in names)).digest()
 
 
 #: the solver's own code: a map built by another version of it is never reused
-_SOLVER_DIGEST = source_digest("dop853", "riccati", "game", "gainmap")
+_SOLVER_DIGEST = source_digest("dop853", "riccati", "game", "gainmap", "chebyshev", "kernel", "riccati_kernel.c")
 
 
 def _gain_map_key(game: "Game", mode: str, tol: float, rtol: float) -> bytes:

@@ -54,6 +54,30 @@ def test_gain_map_cache_is_shared_and_keyed_by_the_game():
     assert not GainMap(Game(A, B, B, Q_A_MAX, Q_D_MAX, 1.0, 1.0, 1.2 * T)).from_cache
 
 
+def test_process_caches_keep_the_most_recently_used():
+    """A process cache holds at most its size: the least recently used entry leaves (a read
+    makes an entry the most recent), never the one just stored."""
+    import collections
+    from fmus.common.gainmap import cache_get, cache_put
+    cache = collections.OrderedDict()
+    for k in range(3):
+        cache_put(cache, k, str(k), size=3)
+    assert cache_get(cache, 0) == "0"  # 0 is now the most recent: 1 is the oldest
+    cache_put(cache, 3, "3", size=3)
+    assert list(cache) == [2, 0, 3] and cache_get(cache, 1) is None
+    cache_put(cache, 4, "4", size=3)
+    assert list(cache) == [0, 3, 4]
+
+
+def test_the_solver_digest_covers_the_compiled_kernel():
+    """The process cache's key holds a digest of the solver's sources, the kernel's included:
+    an FMU with another kernel (or interpolation) never reuses this copy's maps."""
+    from fmus.common import gainmap
+    names = ("dop853", "riccati", "game", "gainmap", "chebyshev", "kernel", "riccati_kernel.c")
+    assert gainmap._SOLVER_DIGEST == gainmap.source_digest(*names)
+    assert gainmap.source_digest("kernel") != gainmap.source_digest("kernel", "riccati_kernel.c")
+
+
 @pytest.mark.parametrize("seed", [11, 12])
 def test_gain_map_random_user_weights(seed):
     Q_Am, Q_Dm, R_A, R_D = random_weights(seed)
