@@ -558,7 +558,6 @@ class ScheduleGainMap:
         knots = sorted(set([b - T for b in bps] + bps))
         self.t_lo, self.t_hi = knots[0], knots[-1]
         covered = _covered(self.t_lo, self.t_hi, span)
-        self._shape = (game.n,) if game.single_input else None
         d_A = game.G_A.shape[0] * game.n
         self._d_A = d_A
         # ``schedule_id``: a text that names the schedule (e.g. its transition's parameters); with it
