@@ -16,7 +16,8 @@ carries the one it was built with. A library of other sources is never loaded (t
 the hash of the source beside this file). Without it, or with ``TAKEOVER_KERNEL=python``, the
 Python integration runs; :func:`status` says which.
 
-Settings (environment; a value that is not one is an error naming it):
+Settings (environment; a value that is not one is a ParameterError naming it, which an FMU
+reports as a one-line error):
 
 * ``TAKEOVER_KERNEL``: ``compiled`` (the default where the library is there) or ``python``;
 * ``TAKEOVER_KERNEL_THREADS``: the threads a call's members are shared among, 1 to 64 (default:
@@ -46,6 +47,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from . import chebyshev
+from .errors import ParameterError
 
 __all__ = ["status", "available", "python_only", "threads", "avx2_wanted", "schedule_table", "scheduled",
            "ScheduleTable", "TABLE_TOL", "library_name", "SOURCE"]
@@ -101,8 +103,8 @@ def _load():
     lib, how = None, ""
     setting = os.environ.get("TAKEOVER_KERNEL", "").strip().lower()
     if setting not in ("", "compiled", "python"):
-        raise ValueError(f"TAKEOVER_KERNEL = {os.environ['TAKEOVER_KERNEL']!r}: must be 'compiled' or 'python' "
-                         "(or unset: compiled where the library is there)")
+        raise ParameterError("TAKEOVER_KERNEL", os.environ["TAKEOVER_KERNEL"], "must be 'compiled' or 'python' "
+                             "(or unset: compiled where the library is there)", kind="setting")
     if setting == "python":
         how = "the Python integration (TAKEOVER_KERNEL=python)"
     elif not SOURCE.is_file():
@@ -138,7 +140,8 @@ def threads() -> int:
             cpus = os.cpu_count() or 1
         return min(cpus, DEFAULT_THREADS)
     if not value.isdigit() or not 1 <= int(value) <= MAX_THREADS:
-        raise ValueError(f"TAKEOVER_KERNEL_THREADS = {value!r}: must be a whole number from 1 to {MAX_THREADS}")
+        raise ParameterError("TAKEOVER_KERNEL_THREADS", value, f"must be a whole number from 1 to {MAX_THREADS}",
+                             kind="setting")
     return int(value)
 
 
@@ -146,7 +149,7 @@ def avx2_wanted() -> bool:
     """Whether the kernel may take its AVX2/FMA build (not with ``TAKEOVER_KERNEL_AVX2=0``)."""
     value = os.environ.get("TAKEOVER_KERNEL_AVX2", "").strip()
     if value not in ("", "0", "1"):
-        raise ValueError(f"TAKEOVER_KERNEL_AVX2 = {value!r}: must be 0 or 1")
+        raise ParameterError("TAKEOVER_KERNEL_AVX2", value, "must be 0 or 1", kind="setting")
     return value != "0"
 
 

@@ -493,7 +493,7 @@ def _package_copy(root, libraries):
     common.mkdir(parents=True)
     for init in (root / "pkg" / "__init__.py", common / "__init__.py"):
         init.write_text("")
-    for name in ("kernel.py", "riccati_kernel.c", "dop853.py", "chebyshev.py"):
+    for name in ("kernel.py", "riccati_kernel.c", "dop853.py", "chebyshev.py", "errors.py"):
         (common / name).write_bytes((kernel.SOURCE.parent / name).read_bytes())
     for name, data in libraries.items():
         (common / name).write_bytes(data)

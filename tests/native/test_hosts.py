@@ -49,8 +49,17 @@ CASES = {
         "alpha": lambda t: np.clip((t - 0.2) / 0.6, 0.0, 1.0)})
        for name in ("AdasPlayer", "DriverPlayer")},
 }
+# the scheduled horizon (its solves by the compiled kernel the FMU ships, loaded by the FMU's
+# own Python in the host's process): a strong ADAS handing over from 0.5 to 1.5 s
+CASES["DriverPlayer scheduled"] = ({**CASES["DriverPlayer"][0], "solver": 2, "strategy": 1, "t_S": 0.5,
+                                    "t_E": 1.5, "R_A": 0.05, "Q_A_delta_dot": 20.0}, CASES["DriverPlayer"][1])
 MAIN_OUTPUT = {"Vehicle": "y", "Track": "y_ref", "Arbiter": "alpha", "AdasPlayer": "T_A",
                "DriverPlayer": "T_D"}
+
+
+def _fmu(case: str) -> str:
+    """The FMU a case runs (a case name is the FMU's, or the FMU's and a word)."""
+    return case.split()[0]
 
 
 def _table(md, name):
@@ -68,7 +77,7 @@ def native_runs(host, built_fmus, tmp_path_factory):
     """All five host processes, started together (each starts its own Python)."""
     procs = {}
     for name in CASES:
-        folder = Path(extract(str(built_fmus[name]), unzipdir=str(tmp_path_factory.mktemp(name))))
+        folder = Path(extract(str(built_fmus[_fmu(name)]), unzipdir=str(tmp_path_factory.mktemp(_fmu(name)))))
         md = read_model_description(str(folder))
         var, in_names, values, params, outs = _table(md, name)
         args = []
@@ -76,7 +85,7 @@ def native_runs(host, built_fmus, tmp_path_factory):
             kind = "--set-int" if var[p].type == "Integer" else "--set"
             args += [kind, f"{var[p].valueReference}={value!r}"]
         if in_names:
-            table = folder.parent / f"{name}_in.csv"
+            table = folder.parent / f"{_fmu(name)}_in.csv"
             with open(table, "w") as f:
                 f.write("time," + ",".join(str(var[n].valueReference) for n in in_names) + "\n")
                 for t, row in zip(T, values):
@@ -105,7 +114,7 @@ def _fmpy_run(path, name, md):
     var, in_names, values, params, outs = _table(md, name)
     fmu = open_fmu(path, f"{name}_fmpy")
     try:
-        fmu.initialize(**params)
+        fmu.initialize(stop_time=N * H, **params)  # the host's experiment (a scheduled map covers its times)
         rows = []
         for k, t in enumerate(T):
             if in_names:
@@ -128,11 +137,27 @@ def test_native_host_matches_fmpy_and_rolls_back(native_runs, built_fmus, name):
     assert vrs == [v.valueReference for v in outs]
     assert native.shape == (N + 1, 1 + len(outs))
 
-    reference = _fmpy_run(built_fmus[name], name, read_model_description(str(built_fmus[name])))
+    fmu = built_fmus[_fmu(name)]
+    reference = _fmpy_run(fmu, name, read_model_description(str(fmu)))
     assert np.abs(native - reference).max() <= 1e-12
-    main = 1 + [v.name for v in outs].index(MAIN_OUTPUT[name])
+    main = 1 + [v.name for v in outs].index(MAIN_OUTPUT[_fmu(name)])
     assert np.ptp(native[:, main]) > 1e-3 * max(1.0, np.abs(native[:, main]).max()) or \
-        np.ptp(native[:, main]) > 1e-4, f"{MAIN_OUTPUT[name]} hardly moves"
+        np.ptp(native[:, main]) > 1e-4, f"{MAIN_OUTPUT[_fmu(name)]} hardly moves"
     # the state taken at tick 50 (serialised in the native host) gives the same rows again
     assert np.array_equal(again, native[ROLLBACK:])
     assert all(math.isfinite(x) for x in native.ravel())
+
+
+def test_a_bad_kernel_setting_is_one_line_in_the_hosts_log(host, built_fmus, tmp_path):
+    """TAKEOVER_KERNEL misspelt in the host's environment: the scheduled player's initialization
+    fails with one log line naming the setting and its value (no traceback)."""
+    folder = Path(extract(str(built_fmus["DriverPlayer"]), unzipdir=str(tmp_path / "dp")))
+    var = {v.name: v.valueReference for v in read_model_description(str(folder)).modelVariables}
+    result = subprocess.run([str(host), str(folder), "--set-int", f"{var['solver']}=2", "--out", str(var["T_D"]),
+                             "--stop", "0.05"], capture_output=True, text=True, timeout=120,
+                            env={**CLEAN_ENV, "TAKEOVER_KERNEL": "pyhton"})
+    assert result.returncode == 3
+    errors = [line for line in result.stderr.splitlines() if line.startswith("[error]")]
+    assert len(errors) == 1 and "TAKEOVER_KERNEL = 'pyhton'" in errors[0], result.stderr
+    assert "Traceback" not in result.stderr
+
