@@ -69,13 +69,29 @@ def test_process_caches_keep_the_most_recently_used():
     assert list(cache) == [0, 3, 4]
 
 
-def test_the_solver_digest_covers_the_compiled_kernel():
-    """The process cache's key holds a digest of the solver's sources, the kernel's included:
-    an FMU with another kernel (or interpolation) never reuses this copy's maps."""
+def test_the_solver_digest_covers_the_compiled_kernel(tmp_path):
+    """The process cache's key holds a digest of the solver's sources: a copy of fmus/common
+    whose kernel source, kernel loader or interpolation differs by a comment has another digest
+    (so an FMU built from it never reuses this copy's maps), and an unchanged copy the same."""
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
     from fmus.common import gainmap
-    names = ("dop853", "riccati", "game", "gainmap", "chebyshev", "kernel", "riccati_kernel.c")
-    assert gainmap._SOLVER_DIGEST == gainmap.source_digest(*names)
-    assert gainmap.source_digest("kernel") != gainmap.source_digest("kernel", "riccati_kernel.c")
+    digests = []
+    for i, changed in enumerate((None, "riccati_kernel.c", "kernel.py", "chebyshev.py")):
+        root = tmp_path / str(i)
+        shutil.copytree(Path(gainmap.__file__).parent, root / "pkg" / "common",
+                        ignore=shutil.ignore_patterns("__pycache__", "*.so"))
+        (root / "pkg" / "__init__.py").write_text("")
+        if changed:
+            with open(root / "pkg" / "common" / changed, "a") as f:
+                f.write("\n/* changed */\n" if changed.endswith(".c") else "\n# changed\n")
+        code = "import pkg.common.gainmap as g; print(g._SOLVER_DIGEST.hex())"
+        digests.append(subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True,
+                                      check=True).stdout.strip())
+    assert digests[0] == gainmap._SOLVER_DIGEST.hex()
+    assert len(set(digests)) == 4, digests
 
 
 @pytest.mark.parametrize("seed", [11, 12])
